@@ -1,0 +1,11 @@
+# Simulator ground truth, for evaluation only (controllers must not subscribe to it).
+std_msgs/Header header
+
+# True external disturbance force [N] in the world/odom frame (header.frame_id).
+geometry_msgs/Vector3 disturbance_force_n
+
+# LENGTH 4. True thruster health in [0, 1] (1 = healthy), order FL, FR, RL, RR.
+float64[] thruster_health
+
+# The same true disturbance force [N] expressed in base_link.
+geometry_msgs/Vector3 disturbance_force_body_n

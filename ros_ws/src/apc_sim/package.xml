@@ -1,0 +1,26 @@
+<?xml version="1.0"?>
+<?xml-model href="http://download.ros.org/schema/package_format3.xsd" schematypens="http://www.w3.org/2001/XMLSchema"?>
+<package format="3">
+  <name>apc_sim</name>
+  <version>0.1.0</version>
+  <description>MuJoCo simulator node of the amphibious quadruped with thigh thrusters (APC stack).</description>
+  <maintainer email="apc@example.com">APC maintainers</maintainer>
+  <license>Apache-2.0</license>
+
+  <!-- numpy and mujoco are pip-managed (requirements.lock / pip install), not rosdep keys. -->
+  <exec_depend>rclpy</exec_depend>
+  <exec_depend>apc_msgs</exec_depend>
+  <exec_depend>std_msgs</exec_depend>
+  <exec_depend>std_srvs</exec_depend>
+  <exec_depend>geometry_msgs</exec_depend>
+  <exec_depend>sensor_msgs</exec_depend>
+  <exec_depend>nav_msgs</exec_depend>
+  <exec_depend>rosgraph_msgs</exec_depend>
+  <exec_depend>diagnostic_msgs</exec_depend>
+
+  <test_depend>python3-pytest</test_depend>
+
+  <export>
+    <build_type>ament_python</build_type>
+  </export>
+</package>

@@ -1,0 +1,1 @@
+"""Foundation tests: interfaces, DDS, ros2 run, set-up."""
