@@ -1,0 +1,137 @@
+"""Disturbances and thruster faults happen when and as often as configured (Sec. IV-B)."""
+import math
+
+import numpy as np
+import pytest
+
+from apc_sim import robot_spec as spec
+
+from ._simutil import quiet_cfg, zeros_action
+
+F_MAX = 50.0
+
+
+def _ks_uniform(samples, low, high):
+    """Kolmogorov-Smirnov statistic of ``samples`` against U(low, high)."""
+    x = np.sort((np.asarray(samples) - low) / (high - low))
+    n = x.size
+    ecdf_hi = np.arange(1, n + 1) / n
+    ecdf_lo = np.arange(0, n) / n
+    return max((ecdf_hi - x).max(), (x - ecdf_lo).max())
+
+
+def test_new_disturbance_and_fault_draw_exactly_every_4s(make_env):
+    """Default period (4 s = 200 policy steps): the disturbance force and the thruster healths of an
+    env change only on the steps where its episode clock is a multiple of 200 (resets included), and
+    every env that was not reset gets a new force at exactly 4 s and 8 s."""
+    cfg = quiet_cfg(fault_probability=0.3, termination_angle_rad=3.0)
+    assert cfg.world_period_steps == 200 and cfg.world_period_s == 4.0
+    n = 16
+    env = make_env(n, cfg, seed=5, scenario=None)  # scenario None: all processes random
+    force = env.disturbance_force_world_n.copy()
+    health = env.thrusters.health.copy()
+    assert np.all(force != 0.0)  # drawn at reset (t = 0)
+    change_steps = [[] for _ in range(n)]
+    fault_steps = [[] for _ in range(n)]
+    resets = np.zeros(n, dtype=bool)
+    for step in range(1, 401):
+        env.step(zeros_action(env))
+        resets |= env.episode_step == 0
+        changed = np.any(env.disturbance_force_world_n != force, axis=1)
+        failed = np.any(env.thrusters.health != health, axis=1)
+        boundary = env.episode_step % 200 == 0
+        assert not np.any(changed & ~boundary), f"disturbance changed off-period at step {step}"
+        assert not np.any(failed & ~boundary), f"fault drawn off-period at step {step}"
+        assert np.all(changed[boundary]), "a period started without a new disturbance"
+        for i in np.flatnonzero(changed):
+            change_steps[i].append(step)
+        for i in np.flatnonzero(failed):
+            fault_steps[i].append(step)
+        force = env.disturbance_force_world_n.copy()
+        health = env.thrusters.health.copy()
+    unreset = np.flatnonzero(~resets)
+    assert unreset.size >= n // 2
+    for i in unreset:
+        assert change_steps[i] == [200, 400]
+        assert set(fault_steps[i]) <= {200, 400}
+    assert sum(len(fault_steps[i]) for i in unreset) > 0  # p = 0.3: some faults did happen
+    assert np.all(np.isin(env.thrusters.health, (0.0, 1.0)))  # failed_health = 0
+
+
+@pytest.fixture(scope="module")
+def per_step_world():
+    """Period shortened to one policy step, 256 envs: a fresh draw per env per step."""
+    from ._simutil import new_env
+
+    def run(fault_probability, steps, seed, application="random_point"):
+        cfg = quiet_cfg(world_period_s=spec.POLICY_DT_S, fault_probability=fault_probability,
+                        disturbance_application=application)
+        assert cfg.world_period_steps == 1
+        env = new_env(256, cfg, seed=seed, scenario=None)
+        try:
+            forces, points = [env.disturbance_force_world_n.copy()], [env.disturbance_point_body_m.copy()]
+            trials = successes = 0
+            health = env.thrusters.health.copy()
+            trials += 4 * env.num_envs  # the reset draw (all healthy before it)
+            successes += int((health == 0.0).sum())
+            for _ in range(steps):
+                before = health
+                env.step(zeros_action(env))
+                health = env.thrusters.health.copy()
+                reset = env.episode_step == 0
+                healthy_before = np.where(reset[:, None], True, before == 1.0)
+                trials += int(healthy_before.sum())
+                successes += int((healthy_before & (health == 0.0)).sum())
+                # failures persist until the episode ends
+                assert np.all(health[~reset][before[~reset] == 0.0] == 0.0)
+                forces.append(env.disturbance_force_world_n.copy())
+                points.append(env.disturbance_point_body_m.copy())
+            return np.concatenate(forces), np.concatenate(points), trials, successes
+        finally:
+            env.close()
+
+    return run
+
+
+def test_disturbance_is_uniform_per_axis(per_step_world):
+    forces, points, _, _ = per_step_world(0.0, 15, seed=11)
+    n = forces.shape[0]
+    assert n == 256 * 16
+    assert forces.min() >= -F_MAX and forces.max() <= F_MAX
+    assert forces.min() < -0.99 * F_MAX and forces.max() > 0.99 * F_MAX  # fills the range
+    sd_mean = F_MAX / math.sqrt(3) / math.sqrt(n)
+    for axis in range(3):
+        f = forces[:, axis]
+        assert abs(f.mean()) < 4 * sd_mean
+        assert f.var() == pytest.approx(F_MAX ** 2 / 3, rel=0.06)
+        assert _ks_uniform(f, -F_MAX, F_MAX) < 1.95 / math.sqrt(n)  # alpha = 0.001
+    # the axes are drawn independently
+    assert abs(np.corrcoef(forces.T)[np.triu_indices(3, 1)]).max() < 0.06
+    # application points: uniform over the trunk box
+    half = np.asarray(spec.TRUNK_SIZE_M) / 2
+    assert np.all(np.abs(points) <= half)
+    for axis in range(3):
+        assert _ks_uniform(points[:, axis], -half[axis], half[axis]) < 1.95 / math.sqrt(n)
+
+
+def test_centre_application_has_no_lever(per_step_world):
+    _, points, _, _ = per_step_world(0.0, 2, seed=1, application="centre")
+    assert np.all(points == 0.0)
+
+
+@pytest.mark.parametrize("p, steps", [(0.01, 40), (0.2, 6)])
+def test_fault_rate_per_thruster_per_period(per_step_world, p, steps):
+    """Observed failures / healthy thruster-periods lies in the binomial 4-sigma band around p."""
+    _, _, trials, successes = per_step_world(p, steps, seed=21)
+    assert trials > 3000
+    mean, sd = p * trials, math.sqrt(trials * p * (1 - p))
+    assert abs(successes - mean) < 4 * sd, f"{successes} faults in {trials} trials, expected {mean:.0f}"
+
+
+def test_no_random_processes_with_empty_scenario(make_env):
+    env = make_env(4, quiet_cfg(fault_probability=1.0))  # Scenario(): nothing random
+    for _ in range(3):
+        env.step(zeros_action(env))
+    assert np.all(env.disturbance_force_world_n == 0.0)
+    assert np.all(env.thrusters.health == 1.0)
+    assert np.all(env.commands == 0.0)
