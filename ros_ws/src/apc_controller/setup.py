@@ -20,6 +20,7 @@ setup(
     entry_points={
         'console_scripts': [
             'apc_node = apc_controller.apc_node:main',
+            'recorder_node = apc_controller.recorder_node:main',
         ],
     },
 )

@@ -1,0 +1,125 @@
+"""Seeded evaluation of a policy bundle in the batched env, as deployed (student in the loop).
+
+Protocol: ``episodes`` parallel episodes of 20 s, random commands (Table I, resampled every 10 s),
+random disturbances of the given level F (each axis uniform in [-F, F], new every 4 s, acting at a
+random trunk point), observation noise and thruster lag on, deterministic actions, random faults off
+(fault detection has its own run: one thruster fails per episode at a random time).
+A terminated episode scores 0 tracking for its remaining steps.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+
+from apc_sim import robot_spec as spec
+from apc_sim.batched_env import BatchedAmphibiousEnv
+from apc_sim.env_config import EnvConfig
+
+from apc_controller.evaluation import metrics
+from apc_controller.learning.bundle import PolicyBundle
+
+
+def _difference_ci95(a: np.ndarray, b: np.ndarray) -> tuple[float, float]:
+    """Mean of a - b and its 95 % half-width (Welch)."""
+    diff = float(np.mean(a) - np.mean(b))
+    half = 1.96 * float(np.sqrt(np.var(a, ddof=1) / len(a) + np.var(b, ddof=1) / len(b)))
+    return diff, half
+
+
+def rollout(bundle: PolicyBundle, cfg: EnvConfig, episodes: int, seed: int, nthread: int | None = None,
+            fault_schedule: list[tuple[int, int]] | None = None) -> dict[str, np.ndarray]:
+    """Run one episode per env; returns time-major records. ``fault_schedule[e] = (step, thruster)``."""
+    env = BatchedAmphibiousEnv(episodes, cfg, seed=seed, nthread=nthread)
+    controller = bundle.controller(episodes)
+    steps = cfg.episode_length_steps
+    rec = {name: np.zeros((steps, episodes) + shape) for name, shape in {
+        "lin_vel": (3,), "commands": (4,), "disturbance_world": (3,), "disturbance_body": (3,),
+        "force_estimate": (3,), "health_estimate": (spec.NUM_THRUSTERS,), "health_true": (spec.NUM_THRUSTERS,),
+        "r_vel": (), "r_ang": (), "r_total": (), "alive": ()}.items()}
+    alive = np.ones(episodes, dtype=bool)
+    obs = env.obs
+    try:
+        for t in range(steps):
+            if fault_schedule is not None:
+                for env_id, (fault_step, thruster) in enumerate(fault_schedule):
+                    if t == fault_step:
+                        env.thrusters.set_health(env_id, thruster, 0.0)
+            out = controller.step(obs)
+            rec["commands"][t] = env.commands
+            rec["disturbance_world"][t] = env.disturbance_force_world_n
+            rec["disturbance_body"][t] = env.disturbance_force_body_n
+            rec["health_true"][t] = env.thrusters.health
+            if out.disturbance_force_body_n is not None:
+                rec["force_estimate"][t] = out.disturbance_force_body_n
+                rec["health_estimate"][t] = out.thruster_health
+            obs, _, terminated, truncated, info = env.step(out.actions)
+            terms = info["reward_terms"]
+            rec["lin_vel"][t] = info["base_lin_vel_mps"]
+            for name in ("r_vel", "r_ang", "r_total"):
+                rec[name][t] = terms[name]
+            rec["alive"][t] = alive
+            alive &= ~terminated
+    finally:
+        env.close()
+    return rec
+
+
+def evaluate_tracking(bundle: PolicyBundle, disturbance_n: float, episodes: int = 50, seed: int = 0,
+                      nthread: int | None = None) -> dict:
+    """Tracking metrics at one disturbance level; per-episode values for confidence intervals."""
+    cfg = dataclasses.replace(EnvConfig(), disturbance_max_n=disturbance_n, fault_probability=0.0)
+    rec = rollout(bundle, cfg, episodes, seed, nthread)
+    alive = rec["alive"].astype(bool)
+    tracking = metrics.normalised_tracking(rec["r_vel"], rec["r_ang"]) * alive
+    steady = metrics.steady_state_mask(rec["commands"], rec["disturbance_world"], spec.POLICY_DT_S) & alive
+    after_force_change = metrics.steady_state_mask(np.zeros_like(rec["commands"]), rec["disturbance_world"],
+                                                   spec.POLICY_DT_S) & alive
+    per_episode_tracking = tracking.mean(0)
+    per_episode_rmse = np.array([metrics.velocity_rmse(rec["lin_vel"][:, e], rec["commands"][:, e, :3],
+                                                       steady[:, e]) for e in range(episodes)])
+    result = {
+        "disturbance_n": disturbance_n, "episodes": episodes, "seed": seed,
+        "terminated_episodes": int((~alive[-1]).sum()),
+        "tracking": metrics.mean_ci95(per_episode_tracking),
+        "total_reward_per_step": metrics.mean_ci95((rec["r_total"] * alive).mean(0)),
+        "velocity_rmse_steady_mps": metrics.mean_ci95(per_episode_rmse[np.isfinite(per_episode_rmse)]),
+        "per_episode_tracking": per_episode_tracking.tolist(),
+        "per_episode_rmse": per_episode_rmse.tolist(),
+    }
+    if bundle.predictor is not None:
+        result["disturbance_mae_n"] = metrics.disturbance_mae(rec["force_estimate"], rec["disturbance_body"], alive)
+        result["disturbance_mae_settled_n"] = metrics.disturbance_mae(rec["force_estimate"], rec["disturbance_body"],
+                                                                      after_force_change)
+    return result
+
+
+def evaluate_faults(bundle: PolicyBundle, episodes: int = 50, seed: int = 100, disturbance_n: float = 50.0,
+                    nthread: int | None = None) -> dict:
+    """One thruster fails per episode at a random time in [5, 15] s; detection within 1 s."""
+    if bundle.predictor is None:
+        return {}
+    rng = np.random.default_rng(seed)
+    schedule = [(int(rng.integers(250, 750)), int(rng.integers(0, spec.NUM_THRUSTERS))) for _ in range(episodes)]
+    cfg = dataclasses.replace(EnvConfig(), disturbance_max_n=disturbance_n, fault_probability=0.0)
+    rec = rollout(bundle, cfg, episodes, seed, nthread, fault_schedule=schedule)
+    alive = rec["alive"].astype(bool)
+    runs = []
+    for e in range(episodes):
+        keep = alive[:, e]
+        runs.append(metrics.fault_detection(rec["health_estimate"][keep, e], rec["health_true"][keep, e],
+                                            spec.POLICY_DT_S))
+    summary = metrics.summarise_fault_runs(runs)
+    summary["tracking_with_fault"] = metrics.mean_ci95(
+        (metrics.normalised_tracking(rec["r_vel"], rec["r_ang"]) * alive).mean(0))
+    return summary
+
+
+def compare(apc: dict, ppo: dict) -> dict:
+    """APC minus PPO on tracking (higher better) and steady RMSE (lower better), with 95 % half-widths."""
+    d_track = _difference_ci95(np.array(apc["per_episode_tracking"]), np.array(ppo["per_episode_tracking"]))
+    a_rmse, p_rmse = np.array(apc["per_episode_rmse"]), np.array(ppo["per_episode_rmse"])
+    d_rmse = _difference_ci95(a_rmse[np.isfinite(a_rmse)], p_rmse[np.isfinite(p_rmse)])
+    return {"tracking_diff": d_track, "rmse_diff": d_rmse,
+            "apc_better_tracking": d_track[0] > d_track[1], "apc_better_rmse": -d_rmse[0] > d_rmse[1]}

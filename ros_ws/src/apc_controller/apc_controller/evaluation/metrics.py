@@ -1,0 +1,100 @@
+"""Metrics of the paper and the issue, on plain arrays (time along axis 0).
+
+Used by the batched-env evaluation and by the ROS run report, so both compute the same numbers.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from apc_sim.reward import normalised_tracking  # the one definition: (r_vel + r_ang) / 4
+
+FAULT_THRESHOLD = 0.5
+
+
+def mean_ci95(values: np.ndarray) -> tuple[float, float]:
+    """Mean and the half-width of its 95 % confidence interval (normal approximation, t for small n)."""
+    values = np.asarray(values, float).ravel()
+    if values.size == 0:
+        return math.nan, math.nan
+    if values.size == 1:
+        return float(values[0]), math.inf
+    t = {2: 12.71, 3: 4.30, 4: 3.18, 5: 2.78, 10: 2.26, 20: 2.09, 30: 2.05}.get(values.size, 1.96 if values.size > 30 else 2.1)
+    return float(values.mean()), float(t * values.std(ddof=1) / math.sqrt(values.size))
+
+
+def steady_state_mask(commands: np.ndarray, disturbance: np.ndarray, dt_s: float, settle_s: float = 1.0) -> np.ndarray:
+    """True for samples at least ``settle_s`` after any change of command or disturbance (T, ...) -> (T, ...).
+
+    Inputs have time on axis 0 and the vector on the last axis; changes are detected per series.
+    """
+    changed = np.zeros(commands.shape[:-1], dtype=bool)
+    changed[0] = True
+    changed[1:] = np.any(commands[1:] != commands[:-1], -1) | np.any(disturbance[1:] != disturbance[:-1], -1)
+    steps_since = np.zeros(changed.shape, dtype=np.int64)
+    count = np.zeros(changed.shape[1:], dtype=np.int64)
+    for t in range(changed.shape[0]):
+        count = np.where(changed[t], 0, count + 1)
+        steps_since[t] = count
+    return steps_since * dt_s >= settle_s
+
+
+def velocity_rmse(lin_vel_mps: np.ndarray, commanded_mps: np.ndarray, mask: np.ndarray | None = None) -> float:
+    """Root-mean-square error of the 3 body-frame linear velocity components [m/s] over masked samples."""
+    error_sq = (np.asarray(lin_vel_mps) - np.asarray(commanded_mps)) ** 2  # (..., 3)
+    if mask is not None:
+        error_sq = error_sq[np.asarray(mask, bool)]
+    return float(np.sqrt(error_sq.mean())) if error_sq.size else math.nan
+
+
+def disturbance_mae(estimate_n: np.ndarray, true_n: np.ndarray, mask: np.ndarray | None = None) -> float:
+    """Mean absolute error per axis of the disturbance-force estimate [N] (the paper's Err)."""
+    error = np.abs(np.asarray(estimate_n) - np.asarray(true_n))
+    if mask is not None:
+        error = error[np.asarray(mask, bool)]
+    return float(error.mean()) if error.size else math.nan
+
+
+def fault_detection(health_estimate: np.ndarray, health_true: np.ndarray, dt_s: float,
+                    window_s: float = 1.0, threshold: float = FAULT_THRESHOLD) -> dict:
+    """Thruster-fault detection of one run: arrays (T, 4) of estimated and true health.
+
+    A failure (true health drops below ``threshold``) is identified when, within ``window_s``, the failed
+    thruster's estimate is below the threshold while every healthy thruster's is above it. Returns the
+    failures, the identified ones, their delays [s], and the false-alarm fraction of healthy
+    thruster-time (estimate below threshold while truly healthy).
+    """
+    health_estimate, health_true = np.asarray(health_estimate), np.asarray(health_true)
+    failed_true = health_true < threshold
+    flagged = health_estimate < threshold
+    failures, delays = 0, []
+    window = int(round(window_s / dt_s))
+    for thruster in range(health_true.shape[1]):
+        onsets = np.flatnonzero(failed_true[1:, thruster] & ~failed_true[:-1, thruster]) + 1
+        for onset in onsets:
+            failures += 1
+            for t in range(onset, min(onset + window + 1, health_true.shape[0])):
+                others_ok = np.all(flagged[t] == failed_true[t])
+                if flagged[t, thruster] and others_ok:
+                    delays.append((t - onset) * dt_s)
+                    break
+    healthy = ~failed_true
+    false_alarms = float((flagged & healthy).sum() / max(healthy.sum(), 1))
+    return {"failures": failures, "identified": len(delays), "delays_s": delays, "false_alarm_rate": false_alarms}
+
+
+def summarise_fault_runs(runs: list[dict]) -> dict:
+    """Pool :func:`fault_detection` results of several runs."""
+    failures = sum(r["failures"] for r in runs)
+    identified = sum(r["identified"] for r in runs)
+    delays = [d for r in runs for d in r["delays_s"]]
+    return {"failures": failures, "identified": identified,
+            "identified_fraction": identified / failures if failures else math.nan,
+            "median_delay_s": float(np.median(delays)) if delays else math.nan,
+            "false_alarm_rate": float(np.mean([r["false_alarm_rate"] for r in runs])) if runs else math.nan}
+
+
+__all__ = ["normalised_tracking", "mean_ci95", "steady_state_mask", "velocity_rmse", "disturbance_mae",
+           "fault_detection", "summarise_fault_runs"]

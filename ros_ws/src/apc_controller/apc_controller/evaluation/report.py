@@ -1,0 +1,127 @@
+"""Report of a recorded ROS run: reads the MCAP bag, computes the shared metrics, writes markdown + a plot."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+
+from apc_sim import robot_spec as spec
+from apc_sim.observation import quat_wxyz_to_rotmat
+from apc_sim.reward import tracking_terms
+
+from apc_controller.bags import read_bag
+from apc_controller.evaluation import metrics
+
+
+def _stamp(msg) -> float:
+    return msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9
+
+
+def load_run(bag: Path) -> dict[str, np.ndarray]:
+    """Time series of a run, sampled at the odometry ticks (sim time [s])."""
+    odom, cmd, truth, estimate = [], [], [], []
+    for topic, log_ns, msg in read_bag(bag, ["/odom", "/cmd_vel", "/sim/ground_truth", "/apc/disturbance_estimate"]):
+        if topic == "/odom":
+            t = msg.twist.twist
+            q = msg.pose.pose.orientation
+            odom.append((_stamp(msg), t.linear.x, t.linear.y, t.linear.z, t.angular.x, t.angular.y, t.angular.z,
+                         q.w, q.x, q.y, q.z))
+        elif topic == "/cmd_vel":
+            cmd.append((log_ns * 1e-9, msg.linear.x, msg.linear.y, msg.linear.z, msg.angular.z))
+        elif topic == "/sim/ground_truth":
+            f = msg.disturbance_force_n
+            truth.append((_stamp(msg), f.x, f.y, f.z, *list(msg.thruster_health)))
+        else:
+            f = msg.force_n
+            estimate.append((_stamp(msg), f.x, f.y, f.z, *list(msg.thruster_health)))
+    if not odom:
+        raise ValueError(f"bag {bag} has no /odom messages")
+    odom = np.array(sorted(odom))
+    t = odom[:, 0]
+
+    def hold(samples: list, width: int) -> np.ndarray:
+        """Zero-order hold of (time, values...) samples onto the odom ticks (zeros before the first)."""
+        out = np.zeros((t.size, width))
+        if samples:
+            arr = np.array(sorted(samples))
+            index = np.searchsorted(arr[:, 0], t + 1e-9, side="right") - 1
+            valid = index >= 0
+            out[valid] = arr[index[valid], 1:]
+        return out
+
+    truth_held = hold(truth, 7)
+    return {"time_s": t, "lin_vel": odom[:, 1:4], "ang_vel": odom[:, 4:7], "quat": odom[:, 7:11],
+            "commands": hold(cmd, 4), "force_true_world": truth_held[:, :3], "health_true": truth_held[:, 3:],
+            "has_estimate": bool(estimate), "force_estimate_world": hold(estimate, 7)[:, :3],
+            "health_estimate": hold(estimate, 7)[:, 3:] if estimate else np.ones((t.size, 4))}
+
+
+def compute_metrics(run: dict) -> dict:
+    """The same metrics as the batched-env evaluation, on a ROS run."""
+    r_vel, r_ang = tracking_terms(run["lin_vel"], run["ang_vel"], run["commands"])
+    commands, force = run["commands"][:, None], run["force_true_world"][:, None]
+    steady = metrics.steady_state_mask(commands, force, spec.POLICY_DT_S)[:, 0]
+    result = {"duration_s": float(run["time_s"][-1] - run["time_s"][0]), "samples": int(run["time_s"].size),
+              "tracking": float(metrics.normalised_tracking(r_vel, r_ang).mean()),
+              "velocity_rmse_steady_mps": metrics.velocity_rmse(run["lin_vel"], run["commands"][:, :3], steady)}
+    if run["has_estimate"]:
+        settled = metrics.steady_state_mask(np.zeros_like(commands), force, spec.POLICY_DT_S)[:, 0]
+        result["disturbance_mae_settled_n"] = metrics.disturbance_mae(run["force_estimate_world"],
+                                                                      run["force_true_world"], settled)
+        faults = metrics.fault_detection(run["health_estimate"], run["health_true"], spec.POLICY_DT_S)
+        result["fault_detection"] = faults
+    return result
+
+
+def write_report(bag: Path, out_dir: Path, title: str = "APC mission") -> dict:
+    """Write report.md, metrics.json and plot.png for the run in ``bag``; returns the metrics."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    run = load_run(bag)
+    result = compute_metrics(run)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    (out_dir / "metrics.json").write_text(json.dumps(result, indent=1))
+    t = run["time_s"]
+    fig, axes = plt.subplots(3, 1, figsize=(10, 9), sharex=True)
+    for i, axis_name in enumerate("xyz"):
+        axes[0].plot(t, run["lin_vel"][:, i], label=f"v{axis_name}")
+        axes[0].plot(t, run["commands"][:, i], "--", label=f"v{axis_name} cmd")
+    axes[0].plot(t, run["ang_vel"][:, 2], label="yaw rate")
+    axes[0].plot(t, run["commands"][:, 3], "--", label="yaw rate cmd")
+    axes[0].set_ylabel("body velocity [m/s, rad/s]")
+    axes[0].legend(ncol=4, fontsize=7)
+    for i, axis_name in enumerate("xyz"):
+        axes[1].plot(t, run["force_true_world"][:, i], label=f"F{axis_name} true")
+        if run["has_estimate"]:
+            axes[1].plot(t, run["force_estimate_world"][:, i], "--", label=f"F{axis_name} estimate")
+    axes[1].set_ylabel("disturbance (odom frame) [N]")
+    axes[1].legend(ncol=3, fontsize=7)
+    for i, name in enumerate(spec.THRUSTER_NAMES):
+        axes[2].plot(t, run["health_true"][:, i], label=f"{name} true")
+        if run["has_estimate"]:
+            axes[2].plot(t, run["health_estimate"][:, i], "--", label=f"{name} estimate")
+    axes[2].set_ylabel("thruster health")
+    axes[2].set_xlabel("sim time [s]")
+    axes[2].legend(ncol=4, fontsize=7)
+    fig.suptitle(title)
+    fig.tight_layout()
+    fig.savefig(out_dir / "plot.png", dpi=90)
+    plt.close(fig)
+    lines = [f"# {title}", "", f"Bag: `{bag}`", "", "| metric | value |", "|---|---|",
+             f"| duration [s] | {result['duration_s']:.1f} |",
+             f"| normalised tracking (r_vel + r_ang) / 4 | {result['tracking']:.3f} |",
+             f"| steady-state velocity RMSE [m/s] | {result['velocity_rmse_steady_mps']:.3f} |"]
+    if "disturbance_mae_settled_n" in result:
+        faults = result["fault_detection"]
+        lines += [f"| disturbance estimate MAE, settled [N] | {result['disturbance_mae_settled_n']:.2f} |",
+                  f"| thruster failures identified within 1 s | {faults['identified']} / {faults['failures']} "
+                  f"(delays {', '.join(f'{d:.2f} s' for d in faults['delays_s']) or '-'}) |",
+                  f"| false-alarm fraction of healthy thruster-time | {faults['false_alarm_rate']:.3f} |"]
+    lines += ["", "![run](plot.png)", ""]
+    (out_dir / "report.md").write_text("\n".join(lines))
+    return result

@@ -1,0 +1,171 @@
+"""Policy bundles: ``weights.safetensors`` + ``manifest.json``, loaded without unpickling anything.
+
+A bundle holds the actor (observation normaliser, policy MLP, and the teacher encoder it was trained
+with), and for APC the student encoder and the predictor. The manifest carries the architecture, the
+observation layout and action scaling it was trained for, the SHA-256 of the weights, and the training
+record. Loading refuses a bundle whose weights do not match the hash, whose tensors do not match the
+architecture, or whose observation layout differs from this code's.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import torch
+from safetensors import SafetensorError
+from safetensors.torch import load_file, save_file
+from tensordict import TensorDict
+
+from apc_sim import robot_spec as spec
+from apc_sim.observation import HISTORY_LENGTH, OBS_BLOCKS, OBS_DIM, PRIVILEGED_DIM, split_privileged
+
+from apc_controller.learning.history import ObservationHistory
+from apc_controller.learning.models import APCActor, Predictor, StudentEncoder
+
+BUNDLE_FORMAT = "apc-policy-bundle/1"
+WEIGHTS_FILE = "weights.safetensors"
+MANIFEST_FILE = "manifest.json"
+
+
+class BundleError(ValueError):
+    """A policy bundle is missing, foreign, tampered with, or incompatible with this code."""
+
+
+def interface_signature() -> dict:
+    """What a policy depends on in this code: observation layout, action scaling, history length."""
+    return {"obs_blocks": [list(block) for block in OBS_BLOCKS], "obs_dim": OBS_DIM,
+            "privileged_dim": PRIVILEGED_DIM, "history_length": HISTORY_LENGTH,
+            "joint_names": list(spec.JOINT_NAMES), "thruster_names": list(spec.THRUSTER_NAMES),
+            "thrust_action_scale_n": spec.THRUST_ACTION_SCALE_N,
+            "joint_action_scale_rad": spec.JOINT_ACTION_SCALE_RAD,
+            "nominal_joint_pos_rad": spec.NOMINAL_JOINT_POS_RAD.tolist(), "policy_dt_s": spec.POLICY_DT_S}
+
+
+def _sha256(path: Path) -> str:
+    return hashlib.sha256(path.read_bytes()).hexdigest()
+
+
+def _dummy_obs() -> TensorDict:
+    return TensorDict({"policy": torch.zeros(1, OBS_DIM), "privileged": torch.zeros(1, PRIVILEGED_DIM)},
+                      batch_size=[1])
+
+
+def export_bundle(out_dir: Path, actor: APCActor, runner_cfg: dict, kind: str, latent_dim: int,
+                  student: StudentEncoder | None = None, predictor: Predictor | None = None,
+                  record: dict | None = None) -> Path:
+    """Write a bundle directory; returns its path."""
+    out_dir.mkdir(parents=True, exist_ok=True)
+    tensors = {f"actor.{k}": v.detach().contiguous().clone() for k, v in actor.state_dict().items()}
+    if student is not None:
+        tensors.update({f"student.{k}": v.detach().contiguous().clone() for k, v in student.state_dict().items()})
+    if predictor is not None:
+        tensors.update({f"predictor.{k}": v.detach().contiguous().clone() for k, v in predictor.state_dict().items()})
+    weights = out_dir / WEIGHTS_FILE
+    save_file(tensors, str(weights))
+    manifest = {
+        "format": BUNDLE_FORMAT, "kind": kind, "latent_dim": latent_dim,
+        "has_student": student is not None, "has_predictor": predictor is not None,
+        "actor_cfg": runner_cfg["actor"], "obs_groups": runner_cfg["obs_groups"],
+        "interface": interface_signature(), "weights_sha256": _sha256(weights), **(record or {}),
+    }
+    (out_dir / MANIFEST_FILE).write_text(json.dumps(manifest, indent=1, default=str))
+    return out_dir
+
+
+@dataclass
+class PolicyOutput:
+    actions: np.ndarray  # (N, 16) policy units (see robot_spec.action_to_commands)
+    latent: np.ndarray | None  # (N, latent_dim) the student's z'
+    disturbance_force_body_n: np.ndarray | None  # (N, 3) predicted, body frame
+    thruster_health: np.ndarray | None  # (N, 4) predicted, clipped to [0, 1]
+
+
+class PolicyBundle:
+    """A loaded bundle. :meth:`controller` gives a stateful (history-keeping) controller."""
+
+    def __init__(self, path: Path) -> None:
+        path = Path(path)
+        manifest_path, weights_path = path / MANIFEST_FILE, path / WEIGHTS_FILE
+        if not manifest_path.is_file() or not weights_path.is_file():
+            raise BundleError(f"policy bundle {path} is missing {MANIFEST_FILE} or {WEIGHTS_FILE}")
+        try:
+            manifest = json.loads(manifest_path.read_text())
+        except (json.JSONDecodeError, UnicodeDecodeError) as error:
+            raise BundleError(f"policy bundle {path}: {MANIFEST_FILE} is not valid JSON ({error})") from error
+        if not isinstance(manifest, dict) or manifest.get("format") != BUNDLE_FORMAT:
+            raise BundleError(f"policy bundle {path}: not an {BUNDLE_FORMAT} bundle (foreign file?)")
+        if _sha256(weights_path) != manifest.get("weights_sha256"):
+            raise BundleError(f"policy bundle {path}: weights do not match the manifest's SHA-256 (tampered?)")
+        if manifest.get("interface") != interface_signature():
+            raise BundleError(f"policy bundle {path} was trained for a different observation/action "
+                              f"interface than this code's; retrain or use a matching version")
+        try:
+            tensors = load_file(str(weights_path))
+        except (SafetensorError, OSError) as error:
+            raise BundleError(f"policy bundle {path}: unreadable weights ({error})") from error
+        self.path, self.manifest = path, manifest
+        self.kind, self.latent_dim = manifest["kind"], int(manifest["latent_dim"])
+        try:
+            self.actor = APCActor(_dummy_obs(), manifest["obs_groups"], "actor", spec.NUM_ACTIONS,
+                                  **{k: v for k, v in manifest["actor_cfg"].items() if k != "class_name"})
+            self.actor.load_state_dict(self._part(tensors, "actor"), strict=True)
+            self.student = self.predictor = None
+            if manifest["has_student"]:
+                self.student = StudentEncoder(self.latent_dim)
+                self.student.load_state_dict(self._part(tensors, "student"), strict=True)
+            if manifest["has_predictor"]:
+                self.predictor = Predictor(self.latent_dim)
+                self.predictor.load_state_dict(self._part(tensors, "predictor"), strict=True)
+        except (RuntimeError, KeyError, TypeError) as error:
+            raise BundleError(f"policy bundle {path}: weights do not fit the declared architecture ({error})") from error
+        if self.latent_dim and self.student is None:
+            raise BundleError(f"policy bundle {path}: an APC policy needs a student encoder")
+        for module in (self.actor, self.student, self.predictor):
+            if module is not None:
+                module.eval()
+
+    @staticmethod
+    def _part(tensors: dict, prefix: str) -> dict:
+        return {k[len(prefix) + 1:]: v for k, v in tensors.items() if k.startswith(prefix + ".")}
+
+    def controller(self, num_envs: int = 1) -> "BundleController":
+        return BundleController(self, num_envs)
+
+
+class BundleController:
+    """Runs student encoder -> policy -> predictor on a stream of observations (with the 50-step history)."""
+
+    def __init__(self, bundle: PolicyBundle, num_envs: int = 1) -> None:
+        self.bundle = bundle
+        self.history = ObservationHistory(num_envs)
+        self._privileged_placeholder = torch.zeros(num_envs, PRIVILEGED_DIM)
+
+    def reset(self, env_mask: np.ndarray | None = None) -> None:
+        """Forget the history (all envs, or those in ``env_mask`` at their next step)."""
+        if env_mask is None:
+            self.history.reset()
+        else:
+            self.history._started[torch.from_numpy(np.asarray(env_mask, bool))] = False
+
+    @torch.no_grad()
+    def step(self, obs: np.ndarray) -> PolicyOutput:
+        """One 50 Hz step on observations (N, 57) from :func:`apc_sim.observation.build_observation`."""
+        obs_t = torch.as_tensor(np.asarray(obs, np.float32)).reshape(-1, OBS_DIM)
+        td = TensorDict({"policy": obs_t, "privileged": self._privileged_placeholder[: obs_t.shape[0]]},
+                        batch_size=[obs_t.shape[0]])
+        actor, latent, force, health = self.bundle.actor, None, None, None
+        if self.bundle.student is not None:
+            window = self.history.push(actor.normalised_observation(td))
+            z = self.bundle.student(window)
+            actor.latent_override = z
+            latent = z.numpy().copy()
+            if self.bundle.predictor is not None:
+                force_t, health_t = split_privileged(self.bundle.predictor(z).numpy())
+                force, health = force_t, np.clip(health_t, 0.0, 1.0)
+        actions = actor(td).numpy().astype(np.float64)
+        actor.latent_override = None
+        return PolicyOutput(actions, latent, force, health)

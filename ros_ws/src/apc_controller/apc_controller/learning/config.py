@@ -1,0 +1,114 @@
+"""Training configurations as plain data: the paper's APC (latent 16/32/64), PPO, and APC w/o Re.
+
+``runner_cfg`` is the dict rsl-rl's OnPolicyRunner takes (PPO from rsl-rl-lib; the actor is our
+:class:`~apc_controller.learning.models.APCActor` resolved by class name).
+"""
+
+from __future__ import annotations
+
+import copy
+from dataclasses import asdict, dataclass, field
+
+
+@dataclass
+class Stage1Config:
+    """Teacher encoder + policy by PPO."""
+
+    num_envs: int = 256
+    wall_time_min: float = 25.0  # training stops at this budget or at max_iterations
+    max_iterations: int = 3000
+    chunk_iterations: int = 10  # progress/checkpoint granularity
+    env_overrides: dict = field(default_factory=dict)  # EnvConfig fields
+    runner: dict = field(default_factory=dict)
+
+
+@dataclass
+class Stage2Config:
+    """Student encoder + predictor, eqs. (4)-(5), policy and teacher frozen."""
+
+    num_envs: int = 256
+    wall_time_min: float = 10.0
+    max_iterations: int = 2000
+    steps_per_iteration: int = 24
+    epochs: int = 2
+    mini_batches: int = 4
+    learning_rate: float = 1e-3
+    alpha: float = 0.2
+    beta: float = 0.2
+    gamma: float = 0.2
+    reconstruction: bool = True  # False: "w/o Re" (student on the latent loss alone)
+    # More faults while the student learns to see them (evaluation keeps the paper's 1 %).
+    env_overrides: dict = field(default_factory=lambda: {"fault_probability": 0.05})
+
+
+@dataclass
+class TrainConfig:
+    name: str
+    kind: str  # "apc" (teacher/student/predictor) or "ppo" (domain randomisation only)
+    latent_dim: int
+    seed: int = 1
+    stage1: Stage1Config = field(default_factory=Stage1Config)
+    stage2: Stage2Config | None = field(default_factory=Stage2Config)
+    teacher_from: str | None = None  # reuse another config's stage-1 result (w/o Re)
+
+    def to_dict(self) -> dict:
+        return asdict(self)
+
+
+def _runner_cfg(latent_dim: int, policy_hidden: tuple[int, ...] = (32, 32)) -> dict:
+    return {
+        "num_steps_per_env": 24,
+        "save_interval": 50,
+        "check_for_nan": True,
+        "obs_groups": {"actor": ["policy", "privileged"] if latent_dim else ["policy"],
+                       "critic": ["policy", "privileged"]},
+        "actor": {
+            "class_name": "apc_controller.learning.models:APCActor",
+            "hidden_dims": list(policy_hidden), "activation": "elu", "obs_normalization": True,
+            "latent_dim": latent_dim, "encoder_hidden_dims": [32, 32],
+            "distribution_cfg": {"class_name": "GaussianDistribution", "init_std": 1.0,
+                                 "std_range": [0.05, 2.0]},
+        },
+        "critic": {"class_name": "MLPModel", "hidden_dims": [128, 128], "activation": "elu",
+                   "obs_normalization": True},
+        "algorithm": {
+            "class_name": "PPO", "learning_rate": 5e-4, "num_learning_epochs": 5, "num_mini_batches": 4,
+            "clip_param": 0.2, "gamma": 0.99, "lam": 0.95, "value_loss_coef": 1.0,
+            "entropy_coef": 0.001, "max_grad_norm": 1.0, "schedule": "adaptive", "desired_kl": 0.01,
+        },
+    }
+
+
+def make_config(name: str) -> TrainConfig:
+    """The named configuration: apc32 (default), apc16, apc64, ppo, apc32_wo_re; suffix _smoke for tests."""
+    smoke = name.endswith("_smoke")
+    base = name[: -len("_smoke")] if smoke else name
+    if base in ("apc16", "apc32", "apc64"):
+        latent = int(base[3:])
+        cfg = TrainConfig(name=name, kind="apc", latent_dim=latent)
+        cfg.stage1.runner = _runner_cfg(latent)
+    elif base == "ppo":
+        cfg = TrainConfig(name=name, kind="ppo", latent_dim=0, stage2=None)
+        cfg.stage1.runner = _runner_cfg(0)
+    elif base == "apc32_wo_re":
+        cfg = TrainConfig(name=name, kind="apc", latent_dim=32, teacher_from="apc32")
+        cfg.stage1.runner = _runner_cfg(32)
+        cfg.stage2.reconstruction = False
+        cfg.stage2.gamma = 0.0
+    else:
+        raise ValueError(f"unknown training configuration {name!r}; known: apc16, apc32, apc64, ppo, "
+                         f"apc32_wo_re (each also with _smoke)")
+    if smoke:
+        cfg.stage1 = copy.deepcopy(cfg.stage1)
+        cfg.stage1.num_envs, cfg.stage1.max_iterations, cfg.stage1.chunk_iterations = 16, 3, 1
+        cfg.stage1.runner["num_steps_per_env"] = 8
+        cfg.stage1.env_overrides = {"episode_length_s": 2.0}
+        if cfg.stage2 is not None:
+            cfg.stage2.num_envs, cfg.stage2.max_iterations, cfg.stage2.steps_per_iteration = 16, 3, 8
+            cfg.stage2.env_overrides = {"episode_length_s": 2.0, "fault_probability": 0.05}
+        if cfg.teacher_from:
+            cfg.teacher_from += "_smoke"
+    return cfg
+
+
+KNOWN_CONFIGS = ("apc32", "apc16", "apc64", "ppo", "apc32_wo_re")

@@ -1,0 +1,244 @@
+"""Training runners: stage 1 (rsl-rl's OnPolicyRunner + PPO) and stage 2 (student + predictor).
+
+Both run in chunks under a wall-time budget, show a tqdm progress bar, log to TensorBoard and write a
+resumable checkpoint after every chunk. Checkpoints hold only tensors and plain numbers and are read
+back with ``torch.load(weights_only=True)``: no code is ever unpickled.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import copy
+import dataclasses
+import json
+import time
+from pathlib import Path
+
+import torch
+from rsl_rl.runners import OnPolicyRunner
+from rsl_rl.utils import resolve_class
+from tensordict import TensorDict
+from torch.utils.tensorboard import SummaryWriter
+from tqdm import tqdm
+
+from apc_sim import robot_spec as spec
+from apc_sim.env_config import EnvConfig
+from apc_sim.vec_env import AmphibiousVecEnv
+
+from apc_controller.learning.config import TrainConfig
+from apc_controller.learning.history import ObservationHistory
+from apc_controller.learning.losses import predictor_loss, student_loss
+from apc_controller.learning.models import APCActor, Predictor, StudentEncoder
+
+
+def make_env_config(overrides: dict) -> EnvConfig:
+    """EnvConfig with top-level fields replaced (raises on unknown names)."""
+    return dataclasses.replace(EnvConfig(), **overrides)
+
+
+def build_actor(runner_cfg: dict, obs: TensorDict) -> APCActor:
+    """Instantiate the actor exactly as rsl-rl's PPO does, from the runner configuration."""
+    actor_class, actor_cfg = resolve_class(runner_cfg["actor"])
+    return actor_class(obs, runner_cfg["obs_groups"], "actor", spec.NUM_ACTIONS, **actor_cfg)
+
+
+def safe_load(path: Path) -> dict:
+    """Read a checkpoint written by these runners (tensors and plain data only)."""
+    return torch.load(path, weights_only=True, map_location="cpu")
+
+
+class APCRunner(OnPolicyRunner):
+    """rsl-rl's OnPolicyRunner with checkpoints that load without unpickling code."""
+
+    def save(self, path: str, infos: dict | None = None) -> None:
+        saved = self.alg.save()
+        saved["iter"] = self.current_learning_iteration
+        torch.save(saved, path)
+
+    def load_checkpoint(self, path: Path) -> None:
+        loaded = safe_load(path)
+        self.alg.load(loaded, None, strict=True)
+        self.current_learning_iteration = int(loaded["iter"])
+
+
+@dataclasses.dataclass
+class StageResult:
+    checkpoint: Path
+    iterations: int
+    env_steps: int
+    wall_time_s: float
+    last_log: dict
+
+
+def _read_progress(path: Path) -> dict:
+    return json.loads(path.read_text()) if path.exists() else {"iterations": 0, "env_steps": 0, "wall_time_s": 0.0}
+
+
+def train_stage1(cfg: TrainConfig, out_dir: Path, resume: bool = True, nthread: int | None = None,
+                 quiet: bool = False) -> StageResult:
+    """Teacher encoder + policy with rsl-rl's PPO. Returns where the checkpoint is."""
+    stage_dir = out_dir / "stage1"
+    stage_dir.mkdir(parents=True, exist_ok=True)
+    checkpoint, progress_file = stage_dir / "checkpoint.pt", stage_dir / "progress.json"
+    torch.manual_seed(cfg.seed)
+    env = AmphibiousVecEnv(cfg.stage1.num_envs, make_env_config(cfg.stage1.env_overrides), seed=cfg.seed,
+                           nthread=nthread)
+    runner_cfg = copy.deepcopy(cfg.stage1.runner)  # the runner mutates its cfg
+    log_file = open(stage_dir / "rsl_rl_console.log", "a")
+    with contextlib.redirect_stdout(log_file):  # rsl-rl prints every iteration; keep the console for tqdm
+        runner = APCRunner(env, runner_cfg, log_dir=str(stage_dir), device="cpu")
+    progress = _read_progress(progress_file) if resume and checkpoint.exists() else _read_progress(Path("/nonexistent"))
+    if resume and checkpoint.exists():
+        runner.load_checkpoint(checkpoint)
+    steps_per_iteration = runner_cfg["num_steps_per_env"] * cfg.stage1.num_envs
+    budget_s = cfg.stage1.wall_time_min * 60.0
+    bar = tqdm(total=cfg.stage1.max_iterations, initial=progress["iterations"], desc=f"{cfg.name} stage 1",
+               disable=quiet, unit="it")
+    try:
+        while progress["iterations"] < cfg.stage1.max_iterations and progress["wall_time_s"] < budget_s:
+            chunk = min(cfg.stage1.chunk_iterations, cfg.stage1.max_iterations - progress["iterations"])
+            start = time.monotonic()
+            with contextlib.redirect_stdout(log_file):
+                runner.learn(chunk)
+            runner.current_learning_iteration += 1
+            progress["iterations"] += chunk
+            progress["env_steps"] += chunk * steps_per_iteration
+            progress["wall_time_s"] += time.monotonic() - start
+            progress["last_log"] = {k: float(v) for k, v in env.last_log.items()}
+            runner.save(str(checkpoint))
+            progress_file.write_text(json.dumps(progress, indent=1))
+            bar.update(chunk)
+            bar.set_postfix(tracking=f"{progress['last_log'].get('/metrics/tracking_step', 0):.3f}",
+                            steps=f"{progress['env_steps'] / 1e6:.1f}M")
+    finally:
+        bar.close()
+        log_file.close()
+        env.close()
+    return StageResult(checkpoint, progress["iterations"], progress["env_steps"], progress["wall_time_s"],
+                       progress.get("last_log", {}))
+
+
+def load_frozen_actor(cfg: TrainConfig, checkpoint: Path, obs: TensorDict) -> APCActor:
+    """The stage-1 actor (policy + teacher encoder + normaliser), frozen, in eval mode."""
+    actor = build_actor(cfg.stage1.runner, obs)
+    actor.load_state_dict(safe_load(checkpoint)["actor_state_dict"], strict=True)
+    actor.eval()
+    for parameter in actor.parameters():
+        parameter.requires_grad_(False)
+    return actor
+
+
+class StudentTrainer:
+    """Stage 2: the policy acts on the student's latent while (history, p, z) is collected (DAgger-like)."""
+
+    def __init__(self, actor: APCActor, latent_dim: int, cfg, num_envs: int) -> None:
+        self.actor, self.cfg = actor, cfg
+        self.student = StudentEncoder(latent_dim)
+        self.predictor = Predictor(latent_dim)
+        self.student_optimizer = torch.optim.Adam(self.student.parameters(), lr=cfg.learning_rate)
+        self.predictor_optimizer = torch.optim.Adam(self.predictor.parameters(), lr=cfg.learning_rate)
+        self.history = ObservationHistory(num_envs)
+
+    @torch.no_grad()
+    def collect(self, env: AmphibiousVecEnv, steps: int, obs: TensorDict, dones: torch.Tensor):
+        """Roll out ``steps`` steps with the student in the loop; returns the batch and the last obs/dones."""
+        histories, privileged, latents = [], [], []
+        for _ in range(steps):
+            window = self.history.push(self.actor.normalised_observation(obs), dones)
+            self.actor.latent_override = self.student(window)
+            actions = self.actor(obs)  # deterministic mean
+            histories.append(window.clone())
+            privileged.append(obs["privileged"].clone())
+            latents.append(self.actor.latent(obs))
+            obs, _, dones, _ = env.step(actions)
+        self.actor.latent_override = None
+        return torch.cat(histories), torch.cat(privileged), torch.cat(latents), obs, dones
+
+    def update(self, histories: torch.Tensor, privileged: torch.Tensor, latents: torch.Tensor) -> dict:
+        """Epochs of mini-batch steps on eqs. (4) and (5). Returns mean losses."""
+        totals = {"loss_pre": 0.0, "loss_stu": 0.0, "latent_l1": 0.0, "force_mae_n": 0.0}
+        count = 0
+        n = histories.shape[0]
+        for _ in range(self.cfg.epochs):
+            for index in torch.randperm(n).chunk(self.cfg.mini_batches):
+                z, p = latents[index], privileged[index]
+                z_student = self.student(histories[index])
+                # Student step, eq. (5): the predictor is used but not stepped here.
+                p_hat_teacher = self.predictor(z)
+                p_hat_student = self.predictor(z_student)
+                loss_stu = student_loss(z, z_student, p_hat_teacher.detach(), p_hat_student, self.cfg.gamma)
+                self.student_optimizer.zero_grad()
+                loss_stu.backward()
+                self.student_optimizer.step()
+                # Predictor step, eq. (4): on detached latents.
+                p_hat_teacher = self.predictor(z)
+                p_hat_student = self.predictor(z_student.detach())
+                loss_pre = predictor_loss(p, p_hat_teacher, p_hat_student, self.cfg.alpha, self.cfg.beta)
+                self.predictor_optimizer.zero_grad()
+                loss_pre.backward()
+                self.predictor_optimizer.step()
+                totals["loss_pre"] += loss_pre.item()
+                totals["loss_stu"] += loss_stu.item()
+                totals["latent_l1"] += (z_student - z).abs().mean().item()
+                totals["force_mae_n"] += (p_hat_student[:, :3] - p[:, :3]).abs().mean().item() * 50.0
+                count += 1
+        return {k: v / count for k, v in totals.items()}
+
+    def state_dict(self) -> dict:
+        return {"student": self.student.state_dict(), "predictor": self.predictor.state_dict(),
+                "student_optimizer": self.student_optimizer.state_dict(),
+                "predictor_optimizer": self.predictor_optimizer.state_dict()}
+
+    def load_state_dict(self, state: dict) -> None:
+        self.student.load_state_dict(state["student"])
+        self.predictor.load_state_dict(state["predictor"])
+        self.student_optimizer.load_state_dict(state["student_optimizer"])
+        self.predictor_optimizer.load_state_dict(state["predictor_optimizer"])
+
+
+def train_stage2(cfg: TrainConfig, teacher_checkpoint: Path, out_dir: Path, resume: bool = True,
+                 nthread: int | None = None, quiet: bool = False) -> tuple[StageResult, StudentTrainer]:
+    """Student encoder + predictor with the stage-1 policy and teacher frozen."""
+    s2 = cfg.stage2
+    stage_dir = out_dir / "stage2"
+    stage_dir.mkdir(parents=True, exist_ok=True)
+    checkpoint, progress_file = stage_dir / "checkpoint.pt", stage_dir / "progress.json"
+    torch.manual_seed(cfg.seed + 1)
+    env = AmphibiousVecEnv(s2.num_envs, make_env_config(s2.env_overrides), seed=cfg.seed + 1, nthread=nthread)
+    obs = env.get_observations()
+    actor = load_frozen_actor(cfg, teacher_checkpoint, obs)
+    trainer = StudentTrainer(actor, cfg.latent_dim, s2, s2.num_envs)
+    progress = {"iterations": 0, "env_steps": 0, "wall_time_s": 0.0}
+    if resume and checkpoint.exists():
+        trainer.load_state_dict(safe_load(checkpoint))
+        progress = _read_progress(progress_file)
+    writer = SummaryWriter(log_dir=str(stage_dir), flush_secs=10)
+    dones = torch.ones(s2.num_envs, dtype=torch.bool)
+    bar = tqdm(total=s2.max_iterations, initial=progress["iterations"], desc=f"{cfg.name} stage 2",
+               disable=quiet, unit="it")
+    try:
+        while progress["iterations"] < s2.max_iterations and progress["wall_time_s"] < s2.wall_time_min * 60:
+            start = time.monotonic()
+            histories, privileged, latents, obs, dones = trainer.collect(env, s2.steps_per_iteration, obs, dones)
+            losses = trainer.update(histories, privileged, latents)
+            progress["iterations"] += 1
+            progress["env_steps"] += s2.steps_per_iteration * s2.num_envs
+            progress["wall_time_s"] += time.monotonic() - start
+            progress["last_log"] = {**losses, **{k: float(v) for k, v in env.last_log.items()}}
+            for name, value in losses.items():
+                writer.add_scalar(f"stage2/{name}", value, progress["iterations"])
+            writer.add_scalar("stage2/tracking_step", env.last_log.get("/metrics/tracking_step", 0.0),
+                              progress["iterations"])
+            if progress["iterations"] % 10 == 0 or progress["iterations"] >= s2.max_iterations:
+                torch.save(trainer.state_dict(), checkpoint)
+                progress_file.write_text(json.dumps(progress, indent=1))
+            bar.update(1)
+            bar.set_postfix(force_mae=f"{losses['force_mae_n']:.1f}N", z_l1=f"{losses['latent_l1']:.3f}")
+        torch.save(trainer.state_dict(), checkpoint)
+        progress_file.write_text(json.dumps(progress, indent=1))
+    finally:
+        bar.close()
+        writer.close()
+        env.close()
+    return StageResult(checkpoint, progress["iterations"], progress["env_steps"], progress["wall_time_s"],
+                       progress.get("last_log", {})), trainer

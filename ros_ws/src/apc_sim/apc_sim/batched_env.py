@@ -1,0 +1,324 @@
+"""A batch of amphibious robots in water, stepped together in C by ``mujoco.rollout``.
+
+ROS-free and torch-free: numpy in, numpy out. :mod:`apc_sim.vec_env` wraps it for rsl-rl, the ROS
+simulator node drives a batch of one through :meth:`BatchedAmphibiousEnv.step_commands`.
+
+One policy step (50 Hz) = 4 physics steps (200 Hz). Per policy step, in this order:
+  actions -> joint targets and thrust commands (robot_spec.action_to_commands)
+  -> thruster rotor lag per physics step, health applied -> disturbance wrench (xfrc_applied)
+  -> mujoco.rollout over all envs and the 4 substeps (multi-threaded C)
+  -> readings, reward terms (eqs. 6-10), termination -> world processes -> auto-reset -> observation.
+"""
+
+from __future__ import annotations
+
+import os
+from dataclasses import dataclass
+
+import mujoco
+import mujoco.rollout
+import numpy as np
+
+from apc_sim import model_builder, observation, reward, robot_spec as spec, world_processes as world
+from apc_sim.env_config import EnvConfig
+from apc_sim.thrusters import ThrusterBank
+from apc_sim.water import apply_medium
+
+_STATE_SPEC = mujoco.mjtState.mjSTATE_FULLPHYSICS
+_CONTROL_SPEC = mujoco.mjtState.mjSTATE_CTRL | mujoco.mjtState.mjSTATE_XFRC_APPLIED
+
+
+@dataclass
+class Readings:
+    """What the robot's sensors report (noise applied as configured). Arrays have a leading env axis."""
+
+    base_lin_vel_mps: np.ndarray  # body frame (DVL-aided estimate)
+    base_ang_vel_radps: np.ndarray  # body frame (gyro)
+    quat_wxyz: np.ndarray  # orientation, body to world
+    joint_pos_rad: np.ndarray
+    joint_vel_radps: np.ndarray
+    joint_torque_nm: np.ndarray
+    thrust_feedback_n: np.ndarray
+    position_m: np.ndarray  # world, for odometry
+    linear_accel_mps2: np.ndarray  # accelerometer (specific force), body frame
+
+
+class BatchedAmphibiousEnv:
+    """``num_envs`` robots with auto-reset. Deterministic for a fixed seed and thread count."""
+
+    def __init__(self, num_envs: int, cfg: EnvConfig | None = None, seed: int = 0,
+                 nthread: int | None = None, scenario: world.Scenario | None = None) -> None:
+        if int(num_envs) != num_envs or num_envs < 1:
+            raise ValueError(f"num_envs must be a positive integer, got {num_envs}")
+        self.cfg = cfg if cfg is not None else EnvConfig()
+        self.cfg.validate()
+        if scenario is not None:
+            scenario.validate()
+        self.scenario = scenario
+        self.num_envs = int(num_envs)
+        self.rng = np.random.default_rng(seed)
+
+        self.model = model_builder.build_model(self.cfg.spawn_height_m)
+        self._nominal_qpos = model_builder.nominal_qpos(self.model)
+        self.buoyancy_n = apply_medium(self.model, self.cfg.water, self._nominal_qpos)
+        m = self.model
+        if not self.cfg.floor_contact:
+            m.opt.disableflags |= mujoco.mjtDisableBit.mjDSBL_CONTACT
+        self._trunk_id = m.body(spec.TRUNK_BODY).id
+        self.nthread = int(nthread) if nthread else min(2, os.cpu_count() or 1)
+        self._datas = [mujoco.MjData(m) for _ in range(self.nthread)]
+        self._models = [m] * self.num_envs
+        self._rollout = mujoco.rollout.Rollout(nthread=self.nthread)
+
+        # State vector layout (mjSTATE_FULLPHYSICS): time, qpos, qvel, ...
+        self.nstate = mujoco.mj_stateSize(m, _STATE_SPEC)
+        self._qpos = slice(1, 1 + m.nq)
+        self._qvel = slice(1 + m.nq, 1 + m.nq + m.nv)
+        template = mujoco.MjData(m)
+        template.qpos[:] = self._nominal_qpos
+        mujoco.mj_forward(m, template)
+        self._state_template = np.empty(self.nstate)
+        mujoco.mj_getState(m, template, self._state_template, _STATE_SPEC)
+
+        n, sub = self.num_envs, spec.POLICY_SUBSTEPS
+        ncontrol = mujoco.mj_stateSize(m, _CONTROL_SPEC)
+        self.state = np.tile(self._state_template, (n, 1))
+        self._control = np.zeros((n, sub, ncontrol))
+        self._control[:, :, model_builder.BUOYANCY_ACTUATOR_INDEX] = self.buoyancy_n
+        xfrc_start = m.nu + 6 * self._trunk_id
+        self._xfrc_force = slice(xfrc_start, xfrc_start + 3)
+        self._xfrc_torque = slice(xfrc_start + 3, xfrc_start + 6)
+        self._thrust_ctrl = np.zeros((n, sub, spec.NUM_THRUSTERS))
+        self._state_out = np.zeros((n, sub, self.nstate))
+        self._sensor_out = np.zeros((n, sub, m.nsensordata))
+
+        self.thrusters = ThrusterBank(n, self.cfg.thruster_time_constant_s)
+        self.episode_step = np.zeros(n, dtype=np.int64)
+        self.commands = np.zeros((n, 4))
+        self.disturbance_force_world_n = np.zeros((n, 3))
+        self.disturbance_point_body_m = np.zeros((n, 3))
+        self.disturbance_override = np.zeros(n, dtype=bool)  # set_disturbance() holds a force
+        self.prev_actions = np.zeros((n, spec.NUM_ACTIONS))
+        self.joint_targets_rad = np.tile(spec.NOMINAL_JOINT_POS_RAD, (n, 1))
+        self.thrust_cmd_n = np.zeros((n, spec.NUM_THRUSTERS))
+        self.nonfinite_action_count = 0
+        self.obs = np.zeros((n, observation.OBS_DIM), dtype=np.float32)
+        self.privileged = np.zeros((n, observation.PRIVILEGED_DIM), dtype=np.float32)
+        self.last_reward_terms: dict[str, np.ndarray] = {}
+        self._prev_lin_vel_world = np.zeros((n, 3))
+        self._lin_accel_world = np.zeros((n, 3))
+        self.reset()
+
+    # ------------------------------------------------------------------------------------------
+    def close(self) -> None:
+        """Stop the rollout thread pool."""
+        self._rollout.close()
+
+    def reset(self, env_ids: np.ndarray | None = None) -> np.ndarray:
+        """Reset the given envs (all by default) and return the observation of all envs."""
+        ids = np.arange(self.num_envs) if env_ids is None else np.asarray(env_ids)
+        if ids.size:
+            self._reset_envs(ids)
+            self._update_observation()
+        return self.obs
+
+    def _reset_envs(self, ids: np.ndarray) -> None:
+        k = ids.size
+        state = np.tile(self._state_template, (k, 1))
+        qpos = state[:, self._qpos]
+        qpos[:, 7:] += world.uniform_noise(self.rng, self.cfg.initial_joint_noise_rad, (k, spec.NUM_JOINTS))
+        yaw = self.rng.uniform(-np.pi, np.pi, k)
+        qpos[:, 3:7] = np.stack([np.cos(yaw / 2), np.zeros(k), np.zeros(k), np.sin(yaw / 2)], -1)
+        state[:, self._qpos] = qpos
+        state[:, self._qvel][:, :3] = 0.0
+        qvel = state[:, self._qvel]
+        qvel[:, :3] = world.uniform_noise(self.rng, self.cfg.initial_velocity_noise_mps, (k, 3))
+        state[:, self._qvel] = qvel
+        self.state[ids] = state
+        self._lin_accel_world[ids] = 0.0
+        self.thrusters.reset(ids)
+        self.episode_step[ids] = 0
+        self.prev_actions[ids] = 0.0
+        self.joint_targets_rad[ids] = spec.NOMINAL_JOINT_POS_RAD
+        self.thrust_cmd_n[ids] = 0.0
+        self.disturbance_force_world_n[ids] = 0.0
+        self.disturbance_point_body_m[ids] = 0.0
+        self.disturbance_override[ids] = False
+        self._advance_world(ids)
+
+    # ------------------------------------------------------------------------------------------
+    def step(self, actions: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, dict]:
+        """Apply policy actions (num_envs, 16).
+
+        Returns (obs, reward_total, terminated, truncated, info); obs and privileged are those after
+        auto-reset of the envs that ended. Non-finite actions are replaced by 0 and counted.
+        """
+        actions = np.asarray(actions, dtype=np.float64)
+        if actions.shape != (self.num_envs, spec.NUM_ACTIONS):
+            raise ValueError(f"actions must have shape ({self.num_envs}, {spec.NUM_ACTIONS}), got {actions.shape}")
+        bad = ~np.isfinite(actions)
+        if bad.any():
+            self.nonfinite_action_count += int(bad.sum())
+            actions = np.where(bad, 0.0, actions)
+        actions = np.clip(actions, spec.ACTION_LOW, spec.ACTION_HIGH)
+        joint_targets, thrusts = spec.action_to_commands(actions)
+        return self._step_physical(joint_targets, thrusts, actions)
+
+    def step_commands(self, joint_targets_rad: np.ndarray, thrusts_n: np.ndarray,
+                      prev_actions: np.ndarray | None = None):
+        """Apply physical actuator commands (clamped to limits), as the ROS simulator receives them."""
+        joint_targets_rad = np.broadcast_to(np.asarray(joint_targets_rad, float), (self.num_envs, spec.NUM_JOINTS))
+        thrusts_n = np.broadcast_to(np.asarray(thrusts_n, float), (self.num_envs, spec.NUM_THRUSTERS))
+        if not (np.all(np.isfinite(joint_targets_rad)) and np.all(np.isfinite(thrusts_n))):
+            raise ValueError("actuator commands must be finite")
+        joint_targets_rad, thrusts_n = spec.clamp_commands(joint_targets_rad, thrusts_n)
+        if prev_actions is None:
+            prev_actions = np.concatenate([thrusts_n / spec.THRUST_ACTION_SCALE_N,
+                                           (joint_targets_rad - spec.NOMINAL_JOINT_POS_RAD)
+                                           / spec.JOINT_ACTION_SCALE_RAD], -1)
+        return self._step_physical(joint_targets_rad, thrusts_n, prev_actions)
+
+    def _step_physical(self, joint_targets: np.ndarray, thrusts: np.ndarray, actions: np.ndarray):
+        m, ctrl = self.model, self._control
+        target_change = joint_targets - self.joint_targets_rad
+        self.joint_targets_rad = np.array(joint_targets, dtype=float)
+        self.thrust_cmd_n = np.array(thrusts, dtype=float)
+        self.prev_actions = np.array(actions, dtype=float)
+
+        ctrl[:, :, model_builder.JOINT_ACTUATOR_SLICE] = joint_targets[:, None, :]
+        self.thrusters.advance(self.thrust_cmd_n, spec.POLICY_SUBSTEPS, self._thrust_ctrl)
+        ctrl[:, :, model_builder.THRUSTER_ACTUATOR_SLICE] = self._thrust_ctrl
+        # Disturbance: a world-frame force at a trunk point -> force + moment about the trunk's COM.
+        rot = observation.quat_wxyz_to_rotmat(self.state[:, self._qpos][:, 3:7])
+        lever_world = np.einsum("nij,nj->ni", rot, self.disturbance_point_body_m)
+        ctrl[:, :, self._xfrc_force] = self.disturbance_force_world_n[:, None, :]
+        ctrl[:, :, self._xfrc_torque] = np.cross(lever_world, self.disturbance_force_world_n)[:, None, :]
+
+        self._rollout.rollout(self._models, self._datas, self.state, ctrl, control_spec=_CONTROL_SPEC,
+                              skip_checks=True, nstep=spec.POLICY_SUBSTEPS, state=self._state_out,
+                              sensordata=self._sensor_out)
+        self._prev_lin_vel_world[:] = self.state[:, self._qvel][:, :3]
+        self.state[:] = self._state_out[:, -1]
+        self._lin_accel_world = (self.state[:, self._qvel][:, :3] - self._prev_lin_vel_world) / spec.POLICY_DT_S
+        self.episode_step += 1
+
+        true = self.true_readings()
+        terms = reward.reward_terms(true.base_lin_vel_mps, true.base_ang_vel_radps, self.commands,
+                                    true.joint_torque_nm, self._thrust_ctrl[:, -1], target_change)
+        self.last_reward_terms = terms
+        roll, pitch = observation.roll_pitch(true.quat_wxyz)
+        unstable = ~np.all(np.isfinite(self.state[:, self._qvel]), axis=1)
+        terminated = (np.abs(roll) > self.cfg.termination_angle_rad) | (
+            np.abs(pitch) > self.cfg.termination_angle_rad) | unstable
+        truncated = (self.episode_step >= self.cfg.episode_length_steps) & ~terminated
+        done = terminated | truncated
+        info = {"reward_terms": terms,
+                "tracking": reward.normalised_tracking(terms["r_vel"], terms["r_ang"]),
+                "episode_step": self.episode_step.copy(),
+                "base_lin_vel_mps": true.base_lin_vel_mps,  # before any auto-reset
+                "base_ang_vel_radps": true.base_ang_vel_radps}
+
+        alive = np.flatnonzero(~done)
+        if alive.size:
+            self._advance_world(alive)
+        ended = np.flatnonzero(done)
+        if ended.size:
+            self._reset_envs(ended)
+        self._update_observation()
+        return self.obs, terms["r_total"], terminated, truncated, info
+
+    # ------------------------------------------------------------------------------------------
+    def _advance_world(self, ids: np.ndarray) -> None:
+        """Apply the world processes due at the current episode step of envs ``ids``."""
+        cfg, step = self.cfg, self.episode_step[ids]
+        scripted = self.scenario
+        period = ids[step % cfg.world_period_steps == 0]
+        if period.size:
+            if scripted is None or scripted.random_disturbances:
+                free = period[~self.disturbance_override[period]]
+                force, point = world.sample_disturbances(self.rng, cfg, free.size)
+                self.disturbance_force_world_n[free] = force
+                self.disturbance_point_body_m[free] = point
+            if scripted is None or scripted.random_faults:
+                failing = world.sample_faults(self.rng, cfg, period.size)
+                self.thrusters.health[period] = np.where(failing, cfg.failed_health, self.thrusters.health[period])
+        if scripted is None or scripted.random_commands:
+            resample = ids[step % cfg.command_resample_steps == 0]
+            if resample.size:
+                self.commands[resample] = world.sample_commands(self.rng, cfg, resample.size)
+        elif scripted is not None:
+            self.commands[ids[step == 0]] = 0.0
+        if scripted is not None:
+            for env_id, env_step in zip(ids, step):
+                for _, force in world.events_due(scripted.disturbances, int(env_step), spec.POLICY_DT_S):
+                    self.disturbance_force_world_n[env_id] = force
+                    self.disturbance_point_body_m[env_id] = 0.0
+                for _, index, health in world.events_due(scripted.faults, int(env_step), spec.POLICY_DT_S):
+                    self.thrusters.set_health(env_id, index, health)
+                for _, command in world.events_due(scripted.commands, int(env_step), spec.POLICY_DT_S):
+                    self.commands[env_id] = command
+
+    # ------------------------------------------------------------------------------------------
+    def set_disturbance(self, force_world_n: np.ndarray | None, env_ids: np.ndarray | slice = slice(None)) -> None:
+        """Hold a world-frame force [N] at the trunk centre, or ``None`` to return to the random process."""
+        if force_world_n is None:
+            self.disturbance_override[env_ids] = False
+            return
+        force = np.asarray(force_world_n, float)
+        if force.shape[-1] != 3 or not np.all(np.isfinite(force)):
+            raise ValueError(f"disturbance force must be 3 finite numbers [N], got {force_world_n}")
+        self.disturbance_force_world_n[env_ids] = force
+        self.disturbance_point_body_m[env_ids] = 0.0
+        self.disturbance_override[env_ids] = True
+
+    def set_commands(self, commands: np.ndarray, env_ids: np.ndarray | slice = slice(None)) -> None:
+        """Set the velocity commands (vx, vy, vz, yaw rate) of envs (used by evaluation and ROS)."""
+        commands = np.asarray(commands, float)
+        if commands.shape[-1] != 4 or not np.all(np.isfinite(commands)):
+            raise ValueError(f"commands must be 4 finite numbers, got {commands}")
+        self.commands[env_ids] = commands
+        self._update_observation()
+
+    def true_readings(self) -> Readings:
+        """Noise-free sensor values of all envs."""
+        qpos, qvel = self.state[:, self._qpos], self.state[:, self._qvel]
+        quat = qpos[:, 3:7]
+        rot = observation.quat_wxyz_to_rotmat(quat)
+        sensors = self._sensor_out[:, -1]
+        return Readings(
+            base_lin_vel_mps=np.einsum("nji,nj->ni", rot, qvel[:, :3]),
+            base_ang_vel_radps=qvel[:, 3:6].copy(),
+            quat_wxyz=quat.copy(),
+            joint_pos_rad=qpos[:, 7:].copy(),
+            joint_vel_radps=qvel[:, 6:].copy(),
+            joint_torque_nm=sensors[:, model_builder.SENSOR_JOINT_TORQUE_SLICE].copy(),
+            thrust_feedback_n=self.thrusters.feedback_n.copy(),
+            position_m=qpos[:, :3].copy(),
+            # accelerometer: specific force (acceleration minus gravity) in the body frame
+            linear_accel_mps2=np.einsum("nji,nj->ni", rot, self._lin_accel_world - self.model.opt.gravity),
+        )
+
+    def noisy_readings(self) -> Readings:
+        """Sensor values with Table I's noise (when enabled): what the controller gets."""
+        readings = self.true_readings()
+        noise, n = self.cfg.noise, self.num_envs
+        if noise.enabled:
+            readings.base_lin_vel_mps += world.uniform_noise(self.rng, noise.lin_vel_mps, (n, 3))
+            readings.base_ang_vel_radps += world.uniform_noise(self.rng, noise.ang_vel_radps, (n, 3))
+            readings.joint_pos_rad += world.uniform_noise(self.rng, noise.joint_pos_rad, (n, spec.NUM_JOINTS))
+            readings.joint_vel_radps += world.uniform_noise(self.rng, noise.joint_vel_radps, (n, spec.NUM_JOINTS))
+        return readings
+
+    @property
+    def disturbance_force_body_n(self) -> np.ndarray:
+        """The disturbance force in each trunk's frame [N] (the privileged force)."""
+        rot = observation.quat_wxyz_to_rotmat(self.state[:, self._qpos][:, 3:7])
+        return np.einsum("nji,nj->ni", rot, self.disturbance_force_world_n)
+
+    def _update_observation(self) -> None:
+        self.readings = self.noisy_readings()
+        r = self.readings
+        observation.build_observation(r.base_lin_vel_mps, r.base_ang_vel_radps, r.quat_wxyz, self.commands,
+                                      self.prev_actions, r.joint_pos_rad, r.joint_vel_radps,
+                                      r.thrust_feedback_n, out=self.obs)
+        self.privileged[:] = observation.build_privileged(self.disturbance_force_body_n, self.thrusters.health)

@@ -1,0 +1,107 @@
+"""Environment configuration as plain data (defaults = the paper's Table I and Sec. IV-B)."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import asdict, dataclass, field
+
+from apc_sim import robot_spec as spec
+from apc_sim.water import WaterConfig
+
+
+@dataclass
+class CommandRanges:
+    """Uniform command ranges (Table I): body-frame velocities [m/s] and yaw rate [rad/s]."""
+
+    vx_mps: tuple[float, float] = (-1.0, 1.0)
+    vy_mps: tuple[float, float] = (-0.5, 0.5)
+    vz_mps: tuple[float, float] = (-0.5, 0.5)
+    yaw_rate_radps: tuple[float, float] = (-math.pi, math.pi)
+
+    def as_bounds(self) -> tuple[tuple[float, float, float, float], tuple[float, float, float, float]]:
+        """(low, high) of the 4 commands in observation order vx, vy, vz, yaw rate."""
+        ranges = (self.vx_mps, self.vy_mps, self.vz_mps, self.yaw_rate_radps)
+        return tuple(r[0] for r in ranges), tuple(r[1] for r in ranges)
+
+
+@dataclass
+class NoiseConfig:
+    """Uniform observation noise half-widths (Table I)."""
+
+    enabled: bool = True
+    joint_pos_rad: float = 0.1
+    joint_vel_radps: float = 1.5
+    lin_vel_mps: float = 0.02
+    ang_vel_radps: float = 0.05
+
+
+@dataclass
+class EnvConfig:
+    """Everything that defines the task. Plain data: serialisable to the policy manifest."""
+
+    episode_length_s: float = 20.0
+    water: WaterConfig = field(default_factory=WaterConfig)
+    commands: CommandRanges = field(default_factory=CommandRanges)
+    command_resample_s: float = 10.0
+    noise: NoiseConfig = field(default_factory=NoiseConfig)
+    # World processes (Sec. IV-B): every period a new disturbance and a fault draw per thruster.
+    world_period_s: float = 4.0
+    disturbance_max_n: float = 50.0  # each world axis uniform in [-F, F]
+    # Where the force acts: "random_point" (a random point in the trunk box each period, so it also
+    # twists the body like a flow would), or "centre" (trunk centre, no torque).
+    disturbance_application: str = "random_point"
+    fault_probability: float = 0.01  # per thruster per period
+    failed_health: float = 0.0
+    thruster_time_constant_s: float = spec.THRUSTER_TIME_CONSTANT_S
+    termination_angle_rad: float = 0.4  # |roll| or |pitch| beyond this ends the episode
+    reward_scale: float = spec.POLICY_DT_S  # PPO sees r_total * dt (a constant scale of eq. 10)
+    initial_joint_noise_rad: float = 0.1
+    initial_velocity_noise_mps: float = 0.1
+    spawn_height_m: float = 2.0
+    # Open water by default: the robot swims far above the pool floor, and skipping collision
+    # detection against it makes stepping ~35 % faster (measured). Land mode needs it on.
+    floor_contact: bool = False
+
+    def validate(self) -> None:
+        """Raise ValueError on an invalid configuration, naming the field."""
+        self.water.validate()
+        if not self.episode_length_s > 0:
+            raise ValueError(f"episode_length_s must be > 0, got {self.episode_length_s}")
+        if not self.world_period_s > 0:
+            raise ValueError(f"world_period_s must be > 0, got {self.world_period_s}")
+        if not self.command_resample_s > 0:
+            raise ValueError(f"command_resample_s must be > 0, got {self.command_resample_s}")
+        if not self.disturbance_max_n >= 0:
+            raise ValueError(f"disturbance_max_n must be >= 0 N, got {self.disturbance_max_n}")
+        if self.disturbance_application not in ("random_point", "centre"):
+            raise ValueError(f"disturbance_application must be 'random_point' or 'centre', "
+                             f"got {self.disturbance_application!r}")
+        if not 0.0 <= self.fault_probability <= 1.0:
+            raise ValueError(f"fault_probability must be in [0, 1], got {self.fault_probability}")
+        if not 0.0 <= self.failed_health <= 1.0:
+            raise ValueError(f"failed_health must be in [0, 1], got {self.failed_health}")
+        if not self.thruster_time_constant_s >= 0:
+            raise ValueError(f"thruster_time_constant_s must be >= 0, got {self.thruster_time_constant_s}")
+        if not self.termination_angle_rad > 0:
+            raise ValueError(f"termination_angle_rad must be > 0, got {self.termination_angle_rad}")
+        for name, (low, high) in zip(("vx", "vy", "vz", "yaw_rate"), zip(*self.commands.as_bounds())):
+            if not low <= high:
+                raise ValueError(f"command range {name} must have low <= high, got ({low}, {high})")
+        for name in ("joint_pos_rad", "joint_vel_radps", "lin_vel_mps", "ang_vel_radps"):
+            if not getattr(self.noise, name) >= 0:
+                raise ValueError(f"noise.{name} must be >= 0, got {getattr(self.noise, name)}")
+
+    @property
+    def episode_length_steps(self) -> int:
+        return int(round(self.episode_length_s / spec.POLICY_DT_S))
+
+    @property
+    def world_period_steps(self) -> int:
+        return max(1, int(round(self.world_period_s / spec.POLICY_DT_S)))
+
+    @property
+    def command_resample_steps(self) -> int:
+        return max(1, int(round(self.command_resample_s / spec.POLICY_DT_S)))
+
+    def to_dict(self) -> dict:
+        return asdict(self)

@@ -1,0 +1,44 @@
+"""The paper's reward, eqs. (6)-(10), term by term.
+
+r_vel     = sum_{x,y,z} exp(-2 (v - v_d)^2)                (6)   body-frame linear velocity
+r_ang     = exp(-2 (w_yaw - w_yaw_d)^2)                     (7)
+r_orn     = -(w_pitch^2 + w_roll^2)                         (8)
+r_penalty = -0.0001 ||tau||^2 - 0.01 ||dq*||^2              (9)
+            tau = the 12 joint torques and the 4 thrusts (the paper takes thruster power as
+            proportional to thrust squared); dq* = change of the joint targets [rad] since the last step
+r_total   = 2 r_vel + 2 r_ang + 0.5 r_orn + r_penalty       (10)
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+REWARD_WEIGHTS: dict[str, float] = {"r_vel": 2.0, "r_ang": 2.0, "r_orn": 0.5, "r_penalty": 1.0}
+TORQUE_PENALTY: float = 1e-4
+TARGET_RATE_PENALTY: float = 1e-2
+
+
+def tracking_terms(base_lin_vel_mps: np.ndarray, base_ang_vel_radps: np.ndarray,
+                   commands: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """r_vel (6) and r_ang (7) from body-frame velocities and commands (vx, vy, vz, yaw rate)."""
+    r_vel = np.exp(-2.0 * (base_lin_vel_mps - commands[..., :3]) ** 2).sum(-1)
+    r_ang = np.exp(-2.0 * (base_ang_vel_radps[..., 2] - commands[..., 3]) ** 2)
+    return r_vel, r_ang
+
+
+def reward_terms(base_lin_vel_mps: np.ndarray, base_ang_vel_radps: np.ndarray, commands: np.ndarray,
+                 joint_torques_nm: np.ndarray, thrusts_n: np.ndarray,
+                 joint_target_change_rad: np.ndarray) -> dict[str, np.ndarray]:
+    """Each term of eqs. (6)-(9) and the total (10), per environment (arrays of shape (N,))."""
+    r_vel, r_ang = tracking_terms(base_lin_vel_mps, base_ang_vel_radps, commands)
+    r_orn = -(base_ang_vel_radps[..., 0] ** 2 + base_ang_vel_radps[..., 1] ** 2)
+    r_penalty = (-TORQUE_PENALTY * ((joint_torques_nm ** 2).sum(-1) + (thrusts_n ** 2).sum(-1))
+                 - TARGET_RATE_PENALTY * (joint_target_change_rad ** 2).sum(-1))
+    terms = {"r_vel": r_vel, "r_ang": r_ang, "r_orn": r_orn, "r_penalty": r_penalty}
+    terms["r_total"] = sum(REWARD_WEIGHTS[name] * value for name, value in terms.items())
+    return terms
+
+
+def normalised_tracking(r_vel: np.ndarray, r_ang: np.ndarray) -> np.ndarray:
+    """(r_vel + r_ang) / 4 in [0, 1]: 1 = perfect velocity and yaw-rate tracking."""
+    return (r_vel + r_ang) / 4.0

@@ -1,0 +1,77 @@
+"""rsl-rl-lib ``VecEnv`` over :class:`~apc_sim.batched_env.BatchedAmphibiousEnv` (torch on CPU).
+
+Observation groups (TensorDict):
+  "policy":     the 57-dim proprioceptive observation (noisy, as deployed)
+  "privileged": p = disturbance force in the body frame / 50 N (3) + thruster health (4)
+The runner's ``obs_groups`` maps the actor to ["policy", "privileged"] (the teacher encoder reads
+"privileged"), the critic to both, and the PPO baseline's actor to ["policy"] only.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import torch
+from rsl_rl.env import VecEnv
+from tensordict import TensorDict
+
+from apc_sim import robot_spec as spec
+from apc_sim.batched_env import BatchedAmphibiousEnv
+from apc_sim.env_config import EnvConfig
+from apc_sim.world_processes import Scenario
+
+
+class AmphibiousVecEnv(VecEnv):
+    """The batched env as rsl-rl expects it: tensors, dones, time-outs, episode logs."""
+
+    def __init__(self, num_envs: int, cfg: EnvConfig | None = None, seed: int = 0,
+                 nthread: int | None = None, scenario: Scenario | None = None) -> None:
+        self.env = BatchedAmphibiousEnv(num_envs, cfg, seed=seed, nthread=nthread, scenario=scenario)
+        self.cfg = self.env.cfg
+        self.num_envs = num_envs
+        self.num_actions = spec.NUM_ACTIONS
+        self.max_episode_length = self.cfg.episode_length_steps
+        self.device = "cpu"
+        self._episode_sums: dict[str, np.ndarray] = {}
+        self._episode_tracking = np.zeros(num_envs)
+        self.last_log: dict[str, float] = {}
+
+    @property
+    def episode_length_buf(self) -> torch.Tensor:
+        return torch.from_numpy(self.env.episode_step)
+
+    @episode_length_buf.setter
+    def episode_length_buf(self, value: torch.Tensor) -> None:
+        # rsl-rl may randomise episode starts; the env's world clock follows.
+        self.env.episode_step[:] = np.asarray(value.cpu().numpy(), dtype=np.int64) % self.max_episode_length
+
+    def get_observations(self) -> TensorDict:
+        return TensorDict({"policy": torch.from_numpy(self.env.obs.copy()),
+                           "privileged": torch.from_numpy(self.env.privileged.copy())},
+                          batch_size=[self.num_envs])
+
+    def step(self, actions: torch.Tensor) -> tuple[TensorDict, torch.Tensor, torch.Tensor, dict]:
+        _, reward_total, terminated, truncated, info = self.env.step(actions.detach().cpu().numpy())
+        done = terminated | truncated
+        terms = info["reward_terms"]
+        for name, value in terms.items():
+            self._episode_sums.setdefault(name, np.zeros(self.num_envs))
+            self._episode_sums[name] += value
+        self._episode_tracking += info["tracking"]
+        log = {f"/reward/{name}": float(value.mean()) for name, value in terms.items()}
+        log["/metrics/tracking_step"] = float(info["tracking"].mean())
+        log["/metrics/termination_rate"] = float(terminated.mean())
+        ended = np.flatnonzero(done)
+        if ended.size:
+            lengths = np.maximum(info["episode_step"][ended], 1)
+            log["/episode/tracking_mean"] = float((self._episode_tracking[ended] / lengths).mean())
+            log["/episode/length_steps"] = float(lengths.mean())
+            for name in self._episode_sums:
+                self._episode_sums[name][ended] = 0.0
+            self._episode_tracking[ended] = 0.0
+        self.last_log = log
+        extras = {"time_outs": torch.from_numpy(truncated), "log": log}
+        rewards = torch.from_numpy((reward_total * self.cfg.reward_scale).astype(np.float32))
+        return self.get_observations(), rewards, torch.from_numpy(done), extras
+
+    def close(self) -> None:
+        self.env.close()

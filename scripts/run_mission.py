@@ -1,0 +1,145 @@
+#!/usr/bin/env python3
+"""The main job: simulator + APC controller over ROS 2 in lockstep, recorded to MCAP, then a report.
+
+  python scripts/run_mission.py [--policy policies/apc32] [--mission scripts/missions/default.json]
+
+Starts ``sim_node`` (lockstep, sim time), ``apc_node`` (the shipped policy) and ``recorder_node`` with
+``ros2 run``, drives the mission (cmd_vel and the simulator's services at scheduled sim times) from this
+process, stops everything, and writes runs/mission/<time>/ {bag/, report.md, metrics.json, plot.png}.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import rclpy
+from geometry_msgs.msg import Twist, Vector3
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+from std_srvs.srv import Trigger
+
+from apc_msgs.srv import InjectFault, SetDisturbance
+from apc_controller.evaluation.report import write_report
+
+REPO = Path(__file__).resolve().parents[1]
+
+
+def start(package: str, executable: str, params: dict, log: Path) -> subprocess.Popen:
+    args = ["ros2", "run", package, executable, "--ros-args"]
+    for name, value in params.items():
+        args += ["-p", f"{name}:={value}"]
+    return subprocess.Popen(args, stdout=open(log, "w"), stderr=subprocess.STDOUT, start_new_session=True)
+
+
+def wait_for_line(log: Path, text: str, proc: subprocess.Popen, timeout_s: float = 60.0) -> None:
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        if text in log.read_text(errors="replace"):
+            return
+        if proc.poll() is not None:
+            raise RuntimeError(f"{log.stem} exited with {proc.returncode}:\n{log.read_text()[-2000:]}")
+        time.sleep(0.1)
+    raise TimeoutError(f"{log.stem} did not print {text!r} within {timeout_s} s")
+
+
+def stop(proc: subprocess.Popen, timeout_s: float = 10.0) -> int:
+    if proc.poll() is None:
+        proc.send_signal(signal.SIGINT)
+        try:
+            proc.wait(timeout_s)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            proc.wait()
+    return proc.returncode
+
+
+class MissionDriver(Node):
+    """Publishes the mission's cmd_vel and calls the simulator's services at their sim times."""
+
+    def __init__(self, mission: dict) -> None:
+        super().__init__("mission_driver", parameter_overrides=[Parameter("use_sim_time", value=True)])
+        self.mission = mission
+        self.cmd_pub = self.create_publisher(Twist, "/cmd_vel", 10)
+        self.disturbance = self.create_client(SetDisturbance, "/sim/set_disturbance")
+        self.fault = self.create_client(InjectFault, "/sim/inject_fault")
+        self.reset = self.create_client(Trigger, "/sim/reset")
+        self.pending = sorted([(t, "disturbance", f) for t, f in mission.get("disturbances", [])]
+                              + [(t, "fault", (i, h)) for t, i, h in mission.get("faults", [])])
+        self.commands = sorted(mission["commands"])
+        self.create_timer(0.05, self.tick)  # sim-time timer
+        self.sim_time_s = 0.0
+
+    def tick(self) -> None:
+        self.sim_time_s = self.get_clock().now().nanoseconds * 1e-9
+        current = [c for t, c in self.commands if t <= self.sim_time_s]
+        vx, vy, vz, yaw_rate = current[-1] if current else (0.0, 0.0, 0.0, 0.0)
+        self.cmd_pub.publish(Twist(linear=Vector3(x=vx, y=vy, z=vz), angular=Vector3(z=yaw_rate)))
+        while self.pending and self.pending[0][0] <= self.sim_time_s:
+            _, kind, value = self.pending.pop(0)
+            if kind == "disturbance":
+                request = SetDisturbance.Request(use_random_process=False, force_n=Vector3(x=value[0], y=value[1], z=value[2]))
+                self.disturbance.call_async(request)
+            else:
+                self.fault.call_async(InjectFault.Request(thruster_index=int(value[0]), health=float(value[1])))
+            self.get_logger().info(f"t={self.sim_time_s:.2f} s: {kind} {value}")
+
+
+def main() -> int:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--policy", type=Path, default=REPO / "policies" / "apc32")
+    parser.add_argument("--mission", type=Path, default=REPO / "scripts" / "missions" / "default.json")
+    parser.add_argument("--out", type=Path, default=None)
+    parser.add_argument("--seed", type=int, default=0)
+    args = parser.parse_args()
+    mission = json.loads(args.mission.read_text())
+    out = args.out or REPO / "runs" / "mission" / time.strftime("%Y%m%d-%H%M%S")
+    out.mkdir(parents=True, exist_ok=True)
+    bag = out / "bag"
+    print(f"[mission] {mission.get('description', args.mission.name)}")
+    print(f"[mission] policy {args.policy}, {mission['duration_s']} s of sim time, output {out}")
+
+    procs = {}
+    try:
+        procs["recorder"] = start("apc_controller", "recorder_node", {"output": str(bag), "use_sim_time": "true"},
+                                  out / "recorder.log")
+        procs["apc"] = start("apc_controller", "apc_node", {"policy_path": str(args.policy), "use_sim_time": "true"},
+                             out / "apc_node.log")
+        wait_for_line(out / "recorder.log", "recorder_node started", procs["recorder"])
+        wait_for_line(out / "apc_node.log", "apc_node started", procs["apc"])
+        rclpy.init()
+        driver = MissionDriver(mission)
+        procs["sim"] = start("apc_sim", "sim_node", {"mode": "lockstep", "seed": args.seed}, out / "sim_node.log")
+        wait_for_line(out / "sim_node.log", "sim_node started", procs["sim"])
+        wall_start = time.monotonic()
+        while driver.sim_time_s < mission["duration_s"]:
+            rclpy.spin_once(driver, timeout_sec=0.1)
+            for name, proc in procs.items():
+                if proc.poll() is not None:
+                    raise RuntimeError(f"{name} died (exit {proc.returncode}); see {out / (name + '.log')}")
+            if time.monotonic() - wall_start > 10 * mission["duration_s"] + 60:
+                raise TimeoutError("the mission ran far slower than real time; is the simulator advancing?")
+        wall_s = time.monotonic() - wall_start
+        driver.destroy_node()
+        rclpy.shutdown()
+    finally:
+        for name in ("sim", "apc", "recorder"):
+            if name in procs:
+                stop(procs[name])
+    print(f"[mission] {mission['duration_s']:.0f} s of sim time in {wall_s:.1f} s wall "
+          f"({mission['duration_s'] / wall_s:.1f}x real time)")
+    result = write_report(bag, out, title=f"APC mission: {args.mission.stem} with {args.policy.name}")
+    print((out / "report.md").read_text())
+    print(f"[mission] report: {out / 'report.md'}  plot: {out / 'plot.png'}  bag: {bag}")
+    return 0 if result["samples"] > 0 else 1
+
+
+if __name__ == "__main__":
+    os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+    sys.exit(main())

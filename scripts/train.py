@@ -1,0 +1,117 @@
+#!/usr/bin/env python3
+"""Train an APC (or baseline) policy and export it as a bundle.
+
+  python scripts/train.py --config apc32                # stage 1 + stage 2 + export to policies/apc32
+  python scripts/train.py --config apc32 --stage 1      # one stage (resumes from runs/apc32 by default)
+  python scripts/train.py --config ppo                  # the PPO (domain randomisation) baseline
+  python scripts/train.py --config apc32_wo_re          # stage 2 without reconstruction, apc32's teacher
+  python scripts/train.py --config apc32 --smoke        # every stage end to end in well under 2 minutes
+
+TensorBoard logs and checkpoints go to runs/<config>/ (``tensorboard --logdir runs``).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import platform
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import torch
+
+from apc_controller.learning.bundle import export_bundle
+from apc_controller.learning.config import KNOWN_CONFIGS, make_config
+from apc_controller.learning.runners import (load_frozen_actor, make_env_config, safe_load, train_stage1,
+                                             train_stage2)
+from apc_controller.learning.models import Predictor, StudentEncoder
+from apc_sim.vec_env import AmphibiousVecEnv
+
+REPO = Path(__file__).resolve().parents[1]
+
+
+def git_commit() -> str:
+    try:
+        return subprocess.run(["git", "rev-parse", "HEAD"], cwd=REPO, capture_output=True, text=True,
+                              check=True).stdout.strip()
+    except (OSError, subprocess.CalledProcessError):
+        return "unknown"
+
+
+def machine() -> dict:
+    return {"platform": platform.platform(), "processor": platform.processor() or platform.machine(),
+            "cpus": __import__("os").cpu_count(), "torch": torch.__version__, "torch_threads": torch.get_num_threads()}
+
+
+def main() -> int:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--config", default="apc32", choices=KNOWN_CONFIGS)
+    parser.add_argument("--stage", default="all", choices=["1", "2", "all", "export"])
+    parser.add_argument("--smoke", action="store_true", help="tiny run of every stage (tests)")
+    parser.add_argument("--runs", type=Path, default=REPO / "runs", help="checkpoints and TensorBoard logs")
+    parser.add_argument("--export", type=Path, default=None, help="bundle directory (default policies/<config>)")
+    parser.add_argument("--no-resume", action="store_true", help="start from scratch even if checkpoints exist")
+    parser.add_argument("--threads", type=int, default=None, help="MuJoCo threads (default: 2) and torch threads")
+    parser.add_argument("--stage1-minutes", type=float, default=None)
+    parser.add_argument("--stage2-minutes", type=float, default=None)
+    parser.add_argument("--seed", type=int, default=None)
+    parser.add_argument("--quiet", action="store_true", help="no progress bar")
+    args = parser.parse_args()
+
+    cfg = make_config(args.config + ("_smoke" if args.smoke else ""))
+    if args.seed is not None:
+        cfg.seed = args.seed
+    if args.stage1_minutes is not None:
+        cfg.stage1.wall_time_min = args.stage1_minutes
+    if args.stage2_minutes is not None and cfg.stage2 is not None:
+        cfg.stage2.wall_time_min = args.stage2_minutes
+    if args.threads:
+        torch.set_num_threads(args.threads)
+    run_dir = args.runs / cfg.name
+    teacher_dir = args.runs / cfg.teacher_from if cfg.teacher_from else run_dir
+    export_dir = args.export or (REPO / "policies" / (cfg.name + ("" if not args.smoke else "")))
+    resume = not args.no_resume
+    record: dict = {"config": cfg.to_dict(), "seed": cfg.seed, "machine": machine(), "git_commit": git_commit(),
+                    "started_utc": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime())}
+
+    if args.stage in ("1", "all") and not cfg.teacher_from:
+        result = train_stage1(cfg, run_dir, resume=resume, nthread=args.threads, quiet=args.quiet)
+        print(f"[train] stage 1: {result.iterations} iterations, {result.env_steps} env steps, "
+              f"{result.wall_time_s / 60:.1f} min -> {result.checkpoint}")
+    teacher_checkpoint = teacher_dir / "stage1" / "checkpoint.pt"
+    if args.stage in ("2", "all") and cfg.stage2 is not None:
+        if not teacher_checkpoint.exists():
+            print(f"[train] stage 2 needs the stage-1 checkpoint {teacher_checkpoint}: train "
+                  f"{cfg.teacher_from or cfg.name} stage 1 first", file=sys.stderr)
+            return 2
+        result, _ = train_stage2(cfg, teacher_checkpoint, run_dir, resume=resume, nthread=args.threads,
+                                 quiet=args.quiet)
+        print(f"[train] stage 2: {result.iterations} iterations, {result.env_steps} env steps, "
+              f"{result.wall_time_s / 60:.1f} min -> {result.checkpoint}")
+
+    if args.stage in ("all", "export"):
+        env = AmphibiousVecEnv(1, make_env_config({}))
+        actor = load_frozen_actor(cfg, teacher_checkpoint, env.get_observations())
+        env.close()
+        student = predictor = None
+        for stage in ("1", "2"):
+            progress_file = (teacher_dir if stage == "1" else run_dir) / f"stage{stage}" / "progress.json"
+            if progress_file.exists():
+                progress = json.loads(progress_file.read_text())
+                record[f"stage{stage}"] = {k: progress[k] for k in ("iterations", "env_steps", "wall_time_s")}
+                record[f"stage{stage}"]["final_training_log"] = progress.get("last_log", {})
+        if cfg.stage2 is not None:
+            state = safe_load(run_dir / "stage2" / "checkpoint.pt")
+            student, predictor = StudentEncoder(cfg.latent_dim), Predictor(cfg.latent_dim)
+            student.load_state_dict(state["student"])
+            predictor.load_state_dict(state["predictor"])
+        path = export_bundle(export_dir, actor, cfg.stage1.runner, cfg.kind, cfg.latent_dim, student, predictor,
+                             record)
+        print(f"[train] exported bundle -> {path}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

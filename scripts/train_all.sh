@@ -1,0 +1,21 @@
+#!/usr/bin/env bash
+# The whole pipeline that produced policies/: APC (latent 32, 16, 64), APC w/o Re and the PPO baseline,
+# as two parallel lanes of single-threaded processes (faster in total on 2 cores than one 2-thread run).
+# Usage: bash scripts/train_all.sh [extra train.py args]   (after bash scripts/setup.sh)
+set -euo pipefail
+cd "$(dirname "${BASH_SOURCE[0]}")/.."
+source scripts/env.sh
+mkdir -p runs
+export OMP_NUM_THREADS=1
+T="python scripts/train.py --threads 1 --quiet"
+(
+  $T --config apc32 --stage1-minutes "${APC_STAGE1_MIN:-25}" --stage2-minutes "${APC_STAGE2_MIN:-10}" "$@"
+  $T --config apc32_wo_re --stage2-minutes "${APC_STAGE2_MIN:-10}" "$@"
+  $T --config apc16 --stage1-minutes "${APC_ABLATION_STAGE1_MIN:-15}" --stage2-minutes 6 "$@"
+) > runs/lane_a.log 2>&1 &
+(
+  $T --config ppo --stage1-minutes "${APC_STAGE1_MIN:-25}" "$@"
+  $T --config apc64 --stage1-minutes "${APC_ABLATION_STAGE1_MIN:-15}" --stage2-minutes 6 "$@"
+) > runs/lane_b.log 2>&1 &
+wait
+echo "[train_all] done"

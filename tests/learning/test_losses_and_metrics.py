@@ -1,0 +1,94 @@
+"""Losses (4)-(5) and the metrics against values computed by hand."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+import torch
+
+from apc_controller.evaluation import metrics
+from apc_controller.learning.history import ObservationHistory
+from apc_controller.learning.losses import predictor_loss, student_loss
+
+
+def test_predictor_loss_equals_hand_computed_value():
+    p = torch.tensor([[1.0, 0.0], [0.0, 2.0]])
+    p_hat = torch.tensor([[0.5, 0.0], [0.0, 1.0]])  # |p - p_hat| mean = (0.5 + 0 + 0 + 1) / 4 = 0.375
+    p_hat_s = torch.tensor([[1.0, 1.0], [0.0, 2.0]])  # |p - p_hat'| mean = (0 + 1 + 0 + 0) / 4 = 0.25
+    # |p_hat - p_hat'| mean = (0.5 + 1 + 0 + 1) / 4 = 0.625
+    expected = 0.375 + 0.2 * 0.25 + 0.2 * 0.625
+    assert predictor_loss(p, p_hat, p_hat_s, alpha=0.2, beta=0.2).item() == pytest.approx(expected)
+    assert predictor_loss(p, p_hat, p_hat_s, alpha=0.0, beta=1.0).item() == pytest.approx(0.375 + 0.625)
+
+
+def test_student_loss_equals_hand_computed_value():
+    z = torch.tensor([[1.0, -1.0, 0.0]])
+    z_s = torch.tensor([[0.0, -1.0, 3.0]])  # mean |z - z'| = (1 + 0 + 3) / 3
+    p_hat = torch.tensor([[0.0, 0.0]])
+    p_hat_s = torch.tensor([[1.0, 3.0]])  # mean = 2
+    assert student_loss(z, z_s, p_hat, p_hat_s, gamma=0.2).item() == pytest.approx(4 / 3 + 0.2 * 2)
+    assert student_loss(z, z_s, p_hat, p_hat_s, gamma=0.0).item() == pytest.approx(4 / 3)  # w/o Re
+
+
+def test_history_window_is_oldest_first_and_restarts_on_reset():
+    history = ObservationHistory(2, length=3, obs_dim=1)
+    window = history.push(torch.tensor([[1.0], [10.0]]))
+    assert window[:, :, 0].tolist() == [[1, 1, 1], [10, 10, 10]]  # first push fills the window
+    history.push(torch.tensor([[2.0], [20.0]]))
+    window = history.push(torch.tensor([[3.0], [30.0]]), reset=torch.tensor([False, True]))
+    assert window[:, :, 0].tolist() == [[1, 2, 3], [30, 30, 30]]
+
+
+def test_normalised_tracking_is_one_when_perfect_and_floor_when_far():
+    assert metrics.normalised_tracking(np.array(3.0), np.array(1.0)) == pytest.approx(1.0)
+    assert metrics.normalised_tracking(np.array(0.0), np.array(0.0)) == 0.0
+
+
+def test_velocity_rmse_and_steady_state_mask_on_a_hand_made_trajectory():
+    dt = 0.5
+    commands = np.zeros((8, 1, 4))
+    commands[4:, 0, 0] = 1.0  # command changes at t = 2 s
+    disturbance = np.zeros((8, 1, 3))
+    mask = metrics.steady_state_mask(commands, disturbance, dt, settle_s=1.0)
+    # steps since change: 0 1 2 3 0 1 2 3 -> >= 1 s means >= 2 steps
+    assert mask[:, 0].tolist() == [False, False, True, True, False, False, True, True]
+    velocity = np.zeros((8, 1, 3))
+    velocity[:, 0, 0] = [0, 0, 0.1, -0.1, 0, 0.5, 1.2, 0.8]
+    rmse = metrics.velocity_rmse(velocity[:, 0], commands[:, 0, :3], mask[:, 0])
+    # masked x errors: 0.1, -0.1, 0.2, -0.2; y, z errors 0 -> mean sq = (0.01 + 0.01 + 0.04 + 0.04) / 12
+    assert rmse == pytest.approx(math.sqrt(0.10 / 12))
+
+
+def test_disturbance_mae():
+    est = np.array([[1.0, 2.0, 3.0], [0.0, 0.0, 0.0]])
+    true = np.array([[2.0, 2.0, 1.0], [0.0, 0.0, 6.0]])
+    assert metrics.disturbance_mae(est, true) == pytest.approx((1 + 0 + 2 + 0 + 0 + 6) / 6)
+    assert metrics.disturbance_mae(est, true, mask=np.array([True, False])) == pytest.approx(1.0)
+
+
+def test_fault_detection_delay_and_false_alarms():
+    dt = 0.1
+    true = np.ones((30, 4))
+    true[10:, 2] = 0.0  # thruster 2 fails at step 10
+    est = np.full((30, 4), 0.9)
+    est[14:, 2] = 0.2  # detected 0.4 s later
+    est[25:27, 0] = 0.3  # a false alarm on thruster 0 for 2 steps
+    result = metrics.fault_detection(est, true, dt, window_s=1.0)
+    assert result["failures"] == 1 and result["identified"] == 1
+    assert result["delays_s"][0] == pytest.approx(0.4)
+    healthy_time = 30 * 4 - 20
+    assert result["false_alarm_rate"] == pytest.approx(2 / healthy_time)
+    late = est.copy()
+    late[14:22, 2] = 0.9  # estimate only falls at step 22: 1.2 s, too late
+    late[22:, 2] = 0.2
+    assert metrics.fault_detection(late, true, dt, window_s=1.0)["identified"] == 0
+    summary = metrics.summarise_fault_runs([result, metrics.fault_detection(late, true, dt)])
+    assert summary["failures"] == 2 and summary["identified_fraction"] == 0.5
+
+
+def test_mean_ci95():
+    mean, half = metrics.mean_ci95(np.array([1.0, 2.0, 3.0, 4.0] * 10))
+    assert mean == pytest.approx(2.5)
+    assert half == pytest.approx(1.96 * np.std([1.0, 2.0, 3.0, 4.0] * 10, ddof=1) / math.sqrt(40))

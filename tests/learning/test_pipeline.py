@@ -1,0 +1,155 @@
+"""The smoke pipeline end to end, network shapes, and the shipped-bundle contract."""
+
+from __future__ import annotations
+
+import json
+import shutil
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+
+from apc_controller.learning.bundle import BundleError, PolicyBundle
+from apc_controller.learning.models import Predictor, StudentEncoder, TeacherEncoder
+from apc_sim.observation import HISTORY_LENGTH, OBS_DIM, PRIVILEGED_DIM
+
+REPO = Path(__file__).resolve().parents[2]
+
+
+def test_smoke_pipeline_writes_checkpoints_logs_and_bundles(smoke_bundles):
+    runs = smoke_bundles["runs"]
+    for stage in ("stage1", "stage2"):
+        progress = json.loads((runs / "apc32_smoke" / stage / "progress.json").read_text())
+        assert progress["iterations"] == 3 and progress["env_steps"] > 0
+        assert list((runs / "apc32_smoke" / stage).glob("events.out.tfevents.*")), "no TensorBoard log"
+    manifest = json.loads((smoke_bundles["apc32"] / "manifest.json").read_text())
+    for key in ("config", "seed", "stage1", "stage2", "machine", "git_commit", "weights_sha256"):
+        assert key in manifest
+    assert manifest["kind"] == "apc" and manifest["has_student"] and manifest["has_predictor"]
+    ppo = json.loads((smoke_bundles["ppo"] / "manifest.json").read_text())
+    assert ppo["kind"] == "ppo" and not ppo["has_student"] and ppo["latent_dim"] == 0
+
+
+def test_network_shapes_match_the_paper(smoke_bundles):
+    bundle = PolicyBundle(smoke_bundles["apc32"])
+    policy_layers = [m for m in bundle.actor.mlp if isinstance(m, torch.nn.Linear)]
+    assert [(l.in_features, l.out_features) for l in policy_layers] == [(OBS_DIM + 32, 32), (32, 32), (32, 16)]
+    teacher = [m for m in bundle.actor.teacher_encoder.mlp if isinstance(m, torch.nn.Linear)]
+    assert [(l.in_features, l.out_features) for l in teacher] == [(PRIVILEGED_DIM, 32), (32, 32), (32, 32)]
+    conv1, conv2 = [m for m in bundle.student.conv if isinstance(m, torch.nn.Conv1d)]
+    assert (conv1.in_channels, conv1.out_channels, conv1.kernel_size, conv1.stride) == (OBS_DIM, 32, (3,), (2,))
+    assert (conv2.in_channels, conv2.out_channels, conv2.kernel_size, conv2.stride) == (32, 32, (5,), (1,))
+    # 50 -> (50 - 3) // 2 + 1 = 24 -> 24 - 5 + 1 = 20 time steps x 32 channels
+    assert bundle.student.head.in_features == 20 * 32 and bundle.student.head.out_features == 32
+    predictor = [m for m in bundle.predictor.mlp if isinstance(m, torch.nn.Linear)]
+    assert [(l.in_features, l.out_features) for l in predictor] == [(32, 32), (32, 32), (32, PRIVILEGED_DIM)]
+    for latent in (16, 64):
+        assert StudentEncoder(latent)(torch.zeros(2, HISTORY_LENGTH, OBS_DIM)).shape == (2, latent)
+        assert TeacherEncoder(latent)(torch.zeros(2, PRIVILEGED_DIM)).shape == (2, latent)
+        assert Predictor(latent)(torch.zeros(2, latent)).shape == (2, PRIVILEGED_DIM)
+
+
+def test_bundle_yields_finite_actions_and_estimates_over_a_50_step_history(smoke_bundles):
+    controller = PolicyBundle(smoke_bundles["apc32"]).controller(1)
+    rng = np.random.default_rng(0)
+    for _ in range(HISTORY_LENGTH + 5):
+        out = controller.step(rng.normal(size=(1, OBS_DIM)))
+    assert out.actions.shape == (1, 16) and np.all(np.isfinite(out.actions))
+    assert out.latent.shape == (1, 32) and np.all(np.isfinite(out.latent))
+    assert out.disturbance_force_body_n.shape == (1, 3) and np.all(np.isfinite(out.disturbance_force_body_n))
+    assert out.thruster_health.shape == (1, 4) and np.all((out.thruster_health >= 0) & (out.thruster_health <= 1))
+    ppo_out = PolicyBundle(smoke_bundles["ppo"]).controller(1).step(np.zeros((1, OBS_DIM)))
+    assert np.all(np.isfinite(ppo_out.actions)) and ppo_out.disturbance_force_body_n is None
+
+
+def test_history_changes_the_student_latent(smoke_bundles):
+    """The student really reads the history: a different past gives a different latent."""
+    bundle = PolicyBundle(smoke_bundles["apc32"])
+    a, b = bundle.controller(1), bundle.controller(1)
+    rng = np.random.default_rng(1)
+    last = rng.normal(size=(1, OBS_DIM))
+    for _ in range(10):
+        a.step(rng.normal(size=(1, OBS_DIM)))
+        b.step(np.zeros((1, OBS_DIM)))
+    assert not np.allclose(a.step(last).latent, b.step(last).latent)
+
+
+def _copy(bundle: Path, tmp_path: Path) -> Path:
+    target = tmp_path / "bundle"
+    shutil.copytree(bundle, target)
+    return target
+
+
+def test_tampered_weights_are_refused(smoke_bundles, tmp_path):
+    bundle = _copy(smoke_bundles["apc32"], tmp_path)
+    weights = bytearray((bundle / "weights.safetensors").read_bytes())
+    weights[-10] ^= 0xFF
+    (bundle / "weights.safetensors").write_bytes(bytes(weights))
+    with pytest.raises(BundleError, match="SHA-256"):
+        PolicyBundle(bundle)
+
+
+def test_foreign_or_missing_files_are_refused(smoke_bundles, tmp_path):
+    with pytest.raises(BundleError, match="missing"):
+        PolicyBundle(tmp_path / "nothing_here")
+    bundle = _copy(smoke_bundles["apc32"], tmp_path)
+    (bundle / "manifest.json").write_text(json.dumps({"format": "something-else"}))
+    with pytest.raises(BundleError, match="foreign"):
+        PolicyBundle(bundle)
+    (bundle / "manifest.json").write_text("\x80not json")
+    with pytest.raises(BundleError):
+        PolicyBundle(bundle)
+
+
+def test_a_pickle_in_place_of_the_weights_is_refused_without_running_it(smoke_bundles, tmp_path):
+    import pickle
+
+    bundle = _copy(smoke_bundles["apc32"], tmp_path)
+    marker = tmp_path / "pwned"
+
+    class Exploit:
+        def __reduce__(self):
+            return (Path.touch, (marker,))
+
+    (bundle / "weights.safetensors").write_bytes(pickle.dumps(Exploit()))
+    manifest = json.loads((bundle / "manifest.json").read_text())
+    import hashlib
+    manifest["weights_sha256"] = hashlib.sha256((bundle / "weights.safetensors").read_bytes()).hexdigest()
+    (bundle / "manifest.json").write_text(json.dumps(manifest))
+    with pytest.raises(BundleError):
+        PolicyBundle(bundle)
+    assert not marker.exists()
+
+
+def test_architecture_mismatch_is_refused(smoke_bundles, tmp_path):
+    bundle = _copy(smoke_bundles["apc32"], tmp_path)
+    manifest = json.loads((bundle / "manifest.json").read_text())
+    manifest["actor_cfg"]["hidden_dims"] = [64, 64]
+    (bundle / "manifest.json").write_text(json.dumps(manifest))
+    with pytest.raises(BundleError, match="architecture"):
+        PolicyBundle(bundle)
+
+
+def test_interface_mismatch_is_refused(smoke_bundles, tmp_path):
+    bundle = _copy(smoke_bundles["apc32"], tmp_path)
+    manifest = json.loads((bundle / "manifest.json").read_text())
+    manifest["interface"]["joint_action_scale_rad"] = 0.25
+    (bundle / "manifest.json").write_text(json.dumps(manifest))
+    with pytest.raises(BundleError, match="interface"):
+        PolicyBundle(bundle)
+
+
+@pytest.mark.parametrize("name", ["apc32", "ppo"])
+def test_shipped_policies_load_and_act(name):
+    path = REPO / "policies" / name
+    if not (path / "manifest.json").exists():
+        pytest.skip(f"{path} not shipped yet")
+    controller = PolicyBundle(path).controller(1)
+    out = controller.step(np.zeros((1, OBS_DIM)))
+    assert np.all(np.isfinite(out.actions))
+
+
+def test_shipped_policies_are_small():
+    total = sum(f.stat().st_size for f in (REPO / "policies").rglob("*") if f.is_file()) if (REPO / "policies").exists() else 0
+    assert total < 5 * 1024 * 1024
