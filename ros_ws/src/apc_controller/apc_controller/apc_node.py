@@ -1,60 +1,509 @@
-"""Placeholder ``apc_node`` of apc_controller (the learned APC controller replaces its body later).
+"""``apc_node``: the learned adaptive propulsion controller (legs + thrusters) on ROS 2.
 
-Starts an rclpy node, declares the controller's main parameters, logs
-``apc_node started`` and spins until SIGINT or SIGTERM, then exits 0.
+Inputs (sensor QoS): /joint_states, /imu, /odom (twist in base_link), /thrust_feedback; /cmd_vel
+(geometry_msgs/Twist: linear x, y, z and angular z, base_link). Outputs: /apc/actuator_cmd (12 joint
+targets + 4 thrusts, reliable), /apc/disturbance_estimate (when the bundle has a predictor; force in
+``estimate_frame``), /diagnostics (1 Hz wall clock).
+
+The observation is built by :func:`apc_sim.observation.build_observation` (the builder training
+used) from: odom twist linear (body frame), IMU angular velocity and orientation (w, x, y, z), the
+velocity command, this node's previous action clipped to [ACTION_LOW, ACTION_HIGH] (as the env
+clips it), joint positions/velocities reordered by name, and the thrust feedback. Actions map to
+actuator commands with :func:`apc_sim.robot_spec.action_to_commands`.
+
+Timing (``trigger``): ``joint_states`` (default) runs one policy step per new /joint_states stamp;
+with ``sync_sensors`` it waits until /imu, /odom and /thrust_feedback of that stamp (or later) have
+arrived, so in the simulator's lockstep every step sees one consistent tick. The command is stamped
+with that /joint_states stamp (the lockstep simulator matches on it); a republished tick gets the
+same command again. ``timer``: a ``rate_hz`` timer on the node clock (sim time with use_sim_time)
+steps on the latest sensors.
+
+Safety: /cmd_vel older than ``cmd_vel_timeout_s`` (node clock) -> zero velocity command; non-finite
+/cmd_vel ignored (throttled warning); commands clamped to the trained envelope (Table I ranges);
+sensors older than ``sensor_timeout_s`` -> zero thrust, nominal joints (warning); non-finite policy
+output -> the same safe output. Compute time and deadline misses go to /diagnostics.
+
+A missing or invalid ``policy_path`` bundle (BundleError) stops the node at start with a clear
+message and exit code 1.
 """
+
+from __future__ import annotations
+
+import os
 import signal
 import sys
+import threading
+import time
+from collections import deque
+from pathlib import Path
 
+import numpy as np
 import rclpy
+from rcl_interfaces.msg import FloatingPointRange, ParameterDescriptor, SetParametersResult
+from rclpy.clock import Clock, ClockType
+from rclpy.exceptions import ParameterException
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
+from rclpy.qos import QoSDurabilityPolicy, QoSHistoryPolicy, QoSProfile, QoSReliabilityPolicy, qos_profile_sensor_data
 from rclpy.signals import SignalHandlerOptions
 
+from apc_msgs.msg import ActuatorCommand, DisturbanceEstimate, ThrustFeedback
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from geometry_msgs.msg import Twist
+from nav_msgs.msg import Odometry
+from sensor_msgs.msg import Imu, JointState
+from std_srvs.srv import Trigger
 
-class _Terminate(Exception):
-    """Raised from the SIGTERM handler to leave the spin loop."""
+from apc_sim import robot_spec as spec
+from apc_sim import ros_conversions as conv
+from apc_sim.env_config import CommandRanges
+from apc_sim.observation import build_observation
+
+COMMAND_QOS = QoSProfile(history=QoSHistoryPolicy.KEEP_LAST, depth=10,
+                         reliability=QoSReliabilityPolicy.RELIABLE, durability=QoSDurabilityPolicy.VOLATILE)
+COMMAND_LOW, COMMAND_HIGH = (np.array(b, dtype=float) for b in CommandRanges().as_bounds())
+SENSORS = ("imu", "odom", "thrust")  # besides joint_states
 
 
-def _on_sigterm(signum, frame):
-    raise _Terminate()
+def make_executor(node: Node):
+    """The executor named by the node's ``executor`` parameter."""
+    kind = node.get_parameter("executor").value
+    if kind == "events":
+        from rclpy.experimental import EventsExecutor
+        return EventsExecutor()
+    if kind != "single":
+        raise ValueError(f"parameter executor must be 'events' or 'single', got {kind!r}")
+    return SingleThreadedExecutor()
+
+
+#: Set by SIGINT/SIGTERM. The handlers only set it (never raise), so no callback is interrupted
+#: half-way; the spin loops check it at least every 0.1 s and the node exits 0.
+STOP = threading.Event()
+
+
+def _on_signal(signum, frame):
+    STOP.set()
+
+
+def running() -> bool:
+    return not STOP.is_set() and rclpy.ok()
+
+
+def repo_root() -> Path:
+    """The repository root: $APC_REPO_ROOT, else the first parent of this source with requirements.lock."""
+    env = os.environ.get("APC_REPO_ROOT")
+    if env:
+        return Path(env)
+    here = Path(__file__).resolve()
+    for parent in here.parents:
+        if (parent / "requirements.lock").is_file() or (parent / "policies").is_dir():
+            return parent
+    return here.parents[4]
+
+
+def default_policy_path() -> str:
+    return str(repo_root() / "policies" / "apc32")
+
+
+def _descriptor(description: str, read_only: bool = False, low: float | None = None,
+                high: float | None = None) -> ParameterDescriptor:
+    d = ParameterDescriptor(description=description, read_only=read_only)
+    if low is not None and high is not None:
+        d.floating_point_range = [FloatingPointRange(from_value=float(low), to_value=float(high), step=0.0)]
+    return d
 
 
 class ApcNode(Node):
     def __init__(self):
-        super().__init__('apc_node')
-        self.declare_parameter('rate_hz', 50.0)
-        self.declare_parameter('policy_path', '')
-        self.declare_parameter('cmd_vel_timeout_s', 0.5)
-        self.declare_parameter('device', 'cpu')
+        super().__init__("apc_node")
+        p = self.declare_parameter
+        p("policy_path", default_policy_path(), _descriptor("policy bundle directory (manifest.json + "
+                                                            "weights.safetensors)", read_only=True))
+        p("trigger", "joint_states", _descriptor("'joint_states': one step per new /joint_states stamp; "
+                                                 "'timer': rate_hz on the node clock", read_only=True))
+        p("rate_hz", 50.0, _descriptor("timer trigger rate [Hz] (the policy was trained at 50 Hz)",
+                                       read_only=True, low=1.0, high=1000.0))
+        p("sync_sensors", True, _descriptor("joint_states trigger: wait for imu/odom/thrust_feedback of "
+                                            "the same stamp"))
+        p("cmd_vel_timeout_s", 0.5, _descriptor("cmd_vel older than this -> zero velocity command",
+                                                low=0.0, high=3600.0))
+        p("sensor_timeout_s", 0.1, _descriptor("sensors older than this -> zero thrust, nominal joints",
+                                               low=0.0, high=60.0))
+        p("deadline_s", spec.POLICY_DT_S, _descriptor("compute time per step above which a deadline miss is "
+                                                      "counted", low=0.0, high=1.0))
+        p("estimate_frame", spec.ODOM_FRAME, _descriptor("frame of the published disturbance force: 'odom' "
+                                                         "or 'base_link'"))
+        p("torch_threads", 1, _descriptor("torch intra-op threads (1 is fastest for a batch of one)",
+                                          read_only=True))
+        p("executor", "events", _descriptor("rclpy executor: 'events' (rclpy.experimental.EventsExecutor, "
+                                            "lower overhead) or 'single' (SingleThreadedExecutor)",
+                                            read_only=True))
+        g = self.get_parameter
+        # Parameters read every step, cached (kept current by _on_set_parameters).
+        self._p = {name: g(name).value for name in ("sync_sensors", "cmd_vel_timeout_s", "sensor_timeout_s",
+                                                    "deadline_s", "estimate_frame")}
+        self.add_on_set_parameters_callback(self._on_set_parameters)
+
+        self.trigger = g("trigger").value
+        if self.trigger not in ("joint_states", "timer"):
+            raise ValueError(f"parameter trigger must be 'joint_states' or 'timer', got {self.trigger!r}")
+        if g("estimate_frame").value not in (spec.ODOM_FRAME, spec.BASE_FRAME):
+            raise ValueError(f"parameter estimate_frame must be 'odom' or 'base_link', "
+                             f"got {g('estimate_frame').value!r}")
+
+        import torch  # here, not at import: the node's start-up error messages come first
+        from apc_controller.learning.bundle import PolicyBundle  # raises BundleError for bad bundles
+        torch.set_num_threads(max(1, int(g("torch_threads").value)))
+        self.policy_path = g("policy_path").value
+        self.bundle = PolicyBundle(Path(self.policy_path))
+        self.controller = self.bundle.controller(1)
+        self.has_estimate = self.bundle.predictor is not None
+
+        # State.
+        self.prev_action = np.zeros(spec.NUM_ACTIONS)
+        self.sensors: dict[str, dict] = {}  # name -> {"stamp": ns, "arrival": node-clock ns, values...}
+        self.joints: dict | None = None
+        self._pending_stamp: int | None = None
+        self._last_stamp: int | None = None  # stamp of the last policy step
+        self._last_step_arrival: int | None = None  # node-clock ns of the last step's sensors
+        self._first_joints_arrival: int | None = None
+        self._cached_cmd: ActuatorCommand | None = None
+        self._cmd_vel = np.zeros(4)
+        self._cmd_vel_time: int | None = None  # node-clock ns of the last valid cmd_vel
+        self._cmd_vel_timed_out = True
+        self._stale = False
+        self._reset_history = False
+        # Statistics (since the last /diagnostics).
+        self.compute_s: deque = deque(maxlen=5000)
+        self.periods_s: deque = deque(maxlen=5000)
+        self._last_step_wall: float | None = None
+        self.counts = {"steps": 0, "deadline_misses": 0, "missed_ticks": 0, "stale_events": 0,
+                       "cmd_vel_rejected": 0, "cmd_vel_timeouts": 0, "nonfinite_actions": 0, "sensor_rejected": 0}
+        self._window_counts = dict(self.counts)
+
+        # Topics. /joint_states is subscribed last: a wait set with several ready sensors hands it out last.
+        sensor = qos_profile_sensor_data
+        self.pub_cmd = self.create_publisher(ActuatorCommand, "/apc/actuator_cmd", COMMAND_QOS)
+        self.pub_est = self.create_publisher(DisturbanceEstimate, "/apc/disturbance_estimate", 10)
+        self.pub_diag = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
+        self.create_subscription(Twist, "/cmd_vel", self._on_cmd_vel, 10)
+        self.create_subscription(Imu, "/imu", self._on_imu, sensor)
+        self.create_subscription(Odometry, "/odom", self._on_odom, sensor)
+        self.create_subscription(ThrustFeedback, "/thrust_feedback", self._on_thrust, sensor)
+        self.create_subscription(JointState, "/joint_states", self._on_joint_states, sensor)
+        self.create_service(Trigger, "~/reset", self._on_reset)
+        period = 1.0 / g("rate_hz").value
+        self.create_timer(period, self._on_timer)  # node clock: sim time under use_sim_time
+        self.create_timer(1.0, self._publish_diagnostics, clock=Clock(clock_type=ClockType.STEADY_TIME))
+
         self.get_logger().info(
-            'apc_node started (placeholder: the learned controller is not wired in yet), '
-            f"rate_hz={self.get_parameter('rate_hz').value}")
+            f"apc_node started: policy {self.policy_path} (kind {self.bundle.kind}, latent "
+            f"{self.bundle.latent_dim}, estimate {'on' if self.has_estimate else 'off'}), trigger={self.trigger}, "
+            f"use_sim_time={g('use_sim_time').value}")
+
+    def _on_set_parameters(self, params) -> SetParametersResult:
+        for prm in params:
+            if prm.name == "estimate_frame" and prm.value not in (spec.ODOM_FRAME, spec.BASE_FRAME):
+                return SetParametersResult(successful=False, reason="estimate_frame must be 'odom' or 'base_link'")
+        for prm in params:
+            if prm.name in self._p:
+                self._p[prm.name] = prm.value
+        return SetParametersResult(successful=True)
+
+    # ------------------------------------------------------------------------------------------
+    def _now_ns(self) -> int:
+        return self.get_clock().now().nanoseconds
+
+    def _on_reset(self, request, response):
+        self.controller.reset()
+        self.prev_action[:] = 0.0
+        response.success = True
+        response.message = "controller history and previous action cleared"
+        return response
+
+    def _on_cmd_vel(self, msg: Twist) -> None:
+        cmd = np.array([msg.linear.x, msg.linear.y, msg.linear.z, msg.angular.z], dtype=float)
+        if not np.all(np.isfinite(cmd)):
+            self.counts["cmd_vel_rejected"] += 1
+            self.get_logger().warning(f"ignored non-finite /cmd_vel {cmd.tolist()}", throttle_duration_sec=1.0)
+            return
+        clamped = np.clip(cmd, COMMAND_LOW, COMMAND_HIGH)
+        if not np.array_equal(clamped, cmd):
+            self.get_logger().warning(f"/cmd_vel {cmd.tolist()} clamped to the trained envelope "
+                                      f"{clamped.tolist()}", throttle_duration_sec=1.0)
+        self._cmd_vel = clamped
+        self._cmd_vel_time = self._now_ns()
+
+    def _store(self, name: str, stamp, **values) -> None:
+        self.sensors[name] = {"stamp": conv.time_to_ns(stamp), "arrival": self._now_ns(), **values}
+
+    def _reject_sensor(self, name: str, error: Exception) -> None:
+        self.counts["sensor_rejected"] += 1
+        self.get_logger().warning(f"ignored /{name} message: {error}", throttle_duration_sec=1.0)
+
+    def _on_imu(self, msg: Imu) -> None:
+        try:
+            quat = conv.quat_msg_to_wxyz(msg.orientation)
+            ang = conv.vector3_to_array(msg.angular_velocity)
+            if not np.all(np.isfinite(ang)):
+                raise ValueError("angular velocity is not finite")
+        except ValueError as error:
+            return self._reject_sensor("imu", error)
+        self._store("imu", msg.header.stamp, quat=quat, ang_vel=ang)
+        self._maybe_step()
+
+    def _on_odom(self, msg: Odometry) -> None:
+        lin = conv.vector3_to_array(msg.twist.twist.linear)
+        try:
+            if not np.all(np.isfinite(lin)):
+                raise ValueError("twist is not finite")
+            quat = conv.quat_msg_to_wxyz(msg.pose.pose.orientation)
+        except ValueError as error:
+            return self._reject_sensor("odom", error)
+        self._store("odom", msg.header.stamp, lin_vel=lin, quat=quat)
+        self._maybe_step()
+
+    def _on_thrust(self, msg: ThrustFeedback) -> None:
+        thrust = np.asarray(msg.thrusts_n, dtype=float)
+        if thrust.shape != (spec.NUM_THRUSTERS,) or not np.all(np.isfinite(thrust)):
+            return self._reject_sensor("thrust_feedback", ValueError(f"needs 4 finite values, got {thrust.tolist()}"))
+        self._store("thrust", msg.header.stamp, thrust=thrust)
+        self._maybe_step()
+
+    def _on_joint_states(self, msg: JointState) -> None:
+        try:
+            pos = conv.joint_arrays_by_name(msg.name, msg.position, "position")
+            vel = conv.joint_arrays_by_name(msg.name, msg.velocity, "velocity")
+        except ValueError as error:
+            return self._reject_sensor("joint_states", error)
+        stamp = conv.time_to_ns(msg.header.stamp)
+        self.joints = {"stamp": stamp, "arrival": self._now_ns(), "pos": pos, "vel": vel}
+        if self._first_joints_arrival is None:
+            self._first_joints_arrival = self.joints["arrival"]
+        if self.trigger != "joint_states":
+            return
+        if self._last_stamp is not None and stamp < self._last_stamp:
+            self.get_logger().warning("sensor time went back (simulator restarted?): controller state reset")
+            self._forget()
+        if self._last_stamp is not None and stamp == self._last_stamp:
+            if self._cached_cmd is not None:  # a republished tick (lockstep start): same answer again
+                self.pub_cmd.publish(self._cached_cmd)
+            return
+        if self._pending_stamp is not None and self._pending_stamp != stamp:
+            self.counts["missed_ticks"] += 1  # the previous tick never got all its sensors
+        self._pending_stamp = stamp
+        self._maybe_step()
+
+    def _forget(self) -> None:
+        self.controller.reset()
+        self.prev_action[:] = 0.0
+        self._last_stamp = self._pending_stamp = None
+        self._cached_cmd = None
+
+    def _maybe_step(self) -> None:
+        stamp = self._pending_stamp
+        if stamp is None:
+            return
+        if self._p["sync_sensors"]:
+            for name in SENSORS:
+                s = self.sensors.get(name)
+                if s is None or s["stamp"] < stamp:
+                    return  # not all sensors of this tick yet
+        self._pending_stamp = None
+        self._safe_step(stamp)
+
+    def _safe_step(self, stamp: int) -> None:
+        try:
+            self.step(stamp)
+        except Exception as error:  # noqa: BLE001 - never die mid-mission: hold the robot safe instead
+            self.get_logger().error(f"control step failed ({type(error).__name__}: {error}): safe output",
+                                    throttle_duration_sec=1.0)
+            self._publish_safe(stamp)
+
+    def _on_timer(self) -> None:
+        now = self._now_ns()
+        timeout_ns = self._p["sensor_timeout_s"] * 1e9
+        if self.joints is None:
+            return  # no sensors at all yet: nothing to answer (the simulator's watchdog holds it safe)
+        if self.trigger == "timer":
+            if now - self.joints["arrival"] > timeout_ns:
+                self._enter_stale(f"no /joint_states for {(now - self.joints['arrival']) / 1e9:.2f} s")
+                self._publish_safe(self.joints["stamp"])
+            else:
+                self._safe_step(self.joints["stamp"])
+            return
+        last = self._last_step_arrival if self._last_step_arrival is not None else self._first_joints_arrival
+        if now - last <= timeout_ns:
+            return
+        # No complete sensor tick for longer than the sensor timeout: hold the robot safe.
+        self._enter_stale(f"no complete sensor tick for {(now - last) / 1e9:.2f} s")
+        self._publish_safe(self.joints["stamp"])
+
+    # ------------------------------------------------------------------------------------------
+    def _enter_stale(self, why: str) -> None:
+        if not self._stale:
+            self._stale = True
+            self.counts["stale_events"] += 1
+        self._reset_history = True  # the history has a gap: restart it when sensors come back
+        self.get_logger().warning(f"sensors stale ({why}): zero thrust, nominal joints",
+                                  throttle_duration_sec=1.0)
+
+    def _velocity_command(self) -> np.ndarray:
+        timeout_ns = self._p["cmd_vel_timeout_s"] * 1e9
+        if self._cmd_vel_time is None or self._now_ns() - self._cmd_vel_time > timeout_ns:
+            if not self._cmd_vel_timed_out and self._cmd_vel_time is not None:
+                self.counts["cmd_vel_timeouts"] += 1
+                self.get_logger().warning("/cmd_vel timed out: zero velocity command")
+            self._cmd_vel_timed_out = True
+            return np.zeros(4)
+        self._cmd_vel_timed_out = False
+        return self._cmd_vel
+
+    def step(self, stamp_ns: int) -> None:
+        """One policy step for the sensor tick stamped ``stamp_ns``; publishes the command (and estimate)."""
+        t0 = time.perf_counter()
+        if self._last_stamp is not None and stamp_ns - self._last_stamp > 1.5 * conv.NANOSECONDS_PER_TICK:
+            self.counts["missed_ticks"] += int(round((stamp_ns - self._last_stamp) / conv.NANOSECONDS_PER_TICK)) - 1
+        self._last_stamp = stamp_ns
+        self._last_step_arrival = self.joints["arrival"]
+        timeout_ns = self._p["sensor_timeout_s"] * 1e9
+        old = [name for name in SENSORS
+               if name not in self.sensors or stamp_ns - self.sensors[name]["stamp"] > timeout_ns]
+        if old:
+            self._enter_stale(f"{', '.join('/' + n for n in old)} older than the joint states")
+            self._publish_safe(stamp_ns)
+            return
+        if self._stale:
+            self._stale = False
+            self.get_logger().info("sensors back: control resumed")
+        if self._reset_history:
+            self._reset_history = False
+            self.controller.reset()
+        imu, odom, thrust, joints = self.sensors["imu"], self.sensors["odom"], self.sensors["thrust"], self.joints
+        obs = build_observation(odom["lin_vel"], imu["ang_vel"], imu["quat"], self._velocity_command(),
+                                self.prev_action, joints["pos"], joints["vel"], thrust["thrust"])
+        out = self.controller.step(obs[None])
+        action = out.actions[0]
+        if not np.all(np.isfinite(action)):
+            self.counts["nonfinite_actions"] += 1
+            self.get_logger().error("policy produced non-finite actions: safe output", throttle_duration_sec=1.0)
+            self._publish_safe(stamp_ns)
+            return
+        action = np.clip(action, spec.ACTION_LOW, spec.ACTION_HIGH)  # as the env clips it
+        joint_targets, thrusts = spec.action_to_commands(action)
+        self.prev_action = action
+        compute = time.perf_counter() - t0
+        self._publish_command(stamp_ns, joint_targets, thrusts)
+        if self.has_estimate and out.disturbance_force_body_n is not None:
+            self._publish_estimate(stamp_ns, imu["quat"], out)
+        self._record(t0, compute)
+
+    def _record(self, t0: float, compute: float) -> None:
+        self.counts["steps"] += 1
+        self.compute_s.append(compute)
+        if compute > self._p["deadline_s"]:
+            self.counts["deadline_misses"] += 1
+        if self._last_step_wall is not None:
+            self.periods_s.append(t0 - self._last_step_wall)
+        self._last_step_wall = t0
+
+    def _publish_command(self, stamp_ns: int, joint_targets, thrusts) -> None:
+        msg = ActuatorCommand()
+        msg.header.stamp = conv.ns_to_time(stamp_ns)
+        msg.header.frame_id = spec.BASE_FRAME
+        msg.joint_position_targets_rad = np.asarray(joint_targets, float).tolist()
+        msg.thrusts_n = np.asarray(thrusts, float).tolist()
+        self._cached_cmd = msg
+        self.pub_cmd.publish(msg)
+
+    def _publish_safe(self, stamp_ns: int) -> None:
+        self.prev_action[:] = 0.0  # what the safe output is in action units
+        self._publish_command(stamp_ns, spec.NOMINAL_JOINT_POS_RAD, np.zeros(spec.NUM_THRUSTERS))
+
+    def _publish_estimate(self, stamp_ns: int, quat_wxyz, out) -> None:
+        force_body = out.disturbance_force_body_n[0]
+        msg = DisturbanceEstimate()
+        msg.header.stamp = conv.ns_to_time(stamp_ns)
+        frame = self._p["estimate_frame"]
+        if frame == spec.BASE_FRAME:
+            msg.force_n = conv.vector3(force_body)
+        else:
+            frame = spec.ODOM_FRAME
+            msg.force_n = conv.vector3(conv.body_to_world(quat_wxyz, force_body))
+        msg.header.frame_id = frame
+        msg.thruster_health = np.asarray(out.thruster_health[0], float).tolist()
+        if out.latent is not None:
+            msg.latent = np.asarray(out.latent[0], np.float32).tolist()
+        self.pub_est.publish(msg)
+
+    # ------------------------------------------------------------------------------------------
+    def _publish_diagnostics(self) -> None:
+        compute = np.array(self.compute_s) * 1e3
+        periods = np.array(self.periods_s) * 1e3
+        self.compute_s.clear()
+        self.periods_s.clear()
+        window = {k: self.counts[k] - self._window_counts[k] for k in self.counts}
+        self._window_counts = dict(self.counts)
+
+        def pct(a, q):
+            return f"{np.percentile(a, q):.3f}" if a.size else "nan"
+        status = DiagnosticStatus(name="apc_node: control loop", hardware_id="apc_controller")
+        if self._stale:
+            status.level, status.message = DiagnosticStatus.WARN, "sensors stale: safe output"
+        elif window["deadline_misses"]:
+            status.level, status.message = DiagnosticStatus.WARN, f"{window['deadline_misses']} deadline misses"
+        elif not window["steps"]:
+            status.level, status.message = DiagnosticStatus.WARN, "no control steps (no sensors?)"
+        else:
+            status.level, status.message = DiagnosticStatus.OK, "ok"
+        values = {
+            "policy_path": self.policy_path, "policy_kind": str(self.bundle.kind),
+            "steps_in_window": str(window["steps"]),
+            "compute_p50_ms": pct(compute, 50), "compute_p99_ms": pct(compute, 99),
+            "compute_max_ms": f"{compute.max():.3f}" if compute.size else "nan",
+            "period_p50_ms": pct(periods, 50),
+            "period_jitter_p99_ms": (f"{np.percentile(np.abs(periods - np.median(periods)), 99):.3f}"
+                                     if periods.size else "nan"),
+            "deadline_s": str(self._p["deadline_s"]),
+        }
+        values.update({f"{k}_total": str(v) for k, v in self.counts.items()})
+        values.update({f"{k}_in_window": str(v) for k, v in window.items() if k != "steps"})
+        status.values = [KeyValue(key=k, value=v) for k, v in values.items()]
+        msg = DiagnosticArray(status=[status])
+        msg.header.stamp = self.get_clock().now().to_msg()
+        self.pub_diag.publish(msg)
 
 
 def main(args=None):
-    # rclpy handles SIGINT (shutdown -> ExternalShutdownException / KeyboardInterrupt);
-    # SIGTERM is ours so that `kill <pid>` also ends with exit code 0.
-    rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.SIGINT)
-    signal.signal(signal.SIGTERM, _on_sigterm)
+    # SIGINT and SIGTERM are ours (rclpy's handler off): both end the spin loop, exit code 0.
+    rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
+    signal.signal(signal.SIGINT, _on_signal)
+    signal.signal(signal.SIGTERM, _on_signal)
     node = None
+    rc = 0
     try:
-        node = ApcNode()
-        executor = SingleThreadedExecutor()
+        from apc_controller.learning.bundle import BundleError
+        try:
+            node = ApcNode()
+        except (BundleError, ValueError, ParameterException) as error:
+            print(f"[apc_node] ERROR: cannot start: {error}", file=sys.stderr, flush=True)
+            return 1
+        executor = make_executor(node)
         executor.add_node(node)
-        while rclpy.ok():
+        while running():
             executor.spin_once(timeout_sec=0.1)  # short timeout: Python signal handlers run
-    except (KeyboardInterrupt, ExternalShutdownException, _Terminate):
+    except (KeyboardInterrupt, ExternalShutdownException):
         pass
     finally:
+        signal.signal(signal.SIGINT, signal.SIG_IGN)
         signal.signal(signal.SIGTERM, signal.SIG_IGN)
         if node is not None:
-            if node.context.ok():  # after SIGINT rclpy has already shut the context down
-                node.get_logger().info('apc_node shutting down')
+            if node.context.ok():
+                node.get_logger().info("apc_node shutting down")
             node.destroy_node()
         rclpy.try_shutdown()
-    return 0
+    return rc
 
 
-if __name__ == '__main__':
+if __name__ == "__main__":
     sys.exit(main())

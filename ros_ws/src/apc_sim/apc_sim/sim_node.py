@@ -1,61 +1,517 @@
-"""Placeholder ``sim_node`` of apc_sim (the MuJoCo simulator node replaces its body later).
+"""``sim_node``: the MuJoCo amphibious-quadruped simulator on ROS 2 (a batch of one of the training env).
 
-Starts an rclpy node, declares the simulator's main parameters, logs
-``sim_node started`` and spins until SIGINT or SIGTERM, then exits 0.
+Thin by design: parameters, topics, QoS, timing and safety; the physics, sensors and world processes
+are :class:`apc_sim.batched_env.BatchedAmphibiousEnv` (the same code training ran), with its
+auto-reset disabled (episode length 1e9 s, termination angle 10 rad): the simulator resets only on
+``/sim/reset``.
+
+Per 50 Hz tick k (sim time k * 0.02 s) it publishes, in this order and all stamped k * 0.02 s:
+``/clock``, ``/sim/ground_truth``, ``/imu``, ``/odom``, ``/thrust_feedback`` and ``/joint_states``
+(last, so a controller that ticks on it has the rest of the tick). Sensor values are the env's
+noisy readings, i.e. exactly what training's observation used.
+
+Modes (parameter ``mode``, read-only):
+  lockstep  publish tick k, wait for the ActuatorCommand stamped k (a command stamped later than k,
+            or with a zero stamp, also counts; an older stamp is held but does not advance), then
+            step. No command within ``lockstep_timeout_s`` of wall time: step anyway (the watchdog
+            below decides what is applied), so a dead controller never deadlocks the simulator.
+            Until the first valid command ever arrives (``lockstep_wait_for_first_command``) tick 0
+            is only republished, so an episode starts when the controller is up.
+  realtime  step on a wall-clock schedule of 50 Hz * ``real_time_factor`` with the latest valid
+            command (held).
+
+Services: /sim/reset (std_srvs/Trigger: the seeded initial state again; sim time keeps counting),
+/sim/inject_fault (thruster index 0..3, health in [0, 1]), /sim/set_disturbance (a constant
+world-frame force at the trunk centre, or back to the random process). Invalid requests get
+success=false and a message.
+
+Parameters: mode, real_time_factor, lockstep_timeout_s, lockstep_wait_for_first_command,
+watchdog_timeout_s, disturbance_max_n and fault_probability (the training env's random processes,
+both 0 by default), water_current [m/s, odom], noise_enabled, seed, scenario_file (YAML/JSON with
+Scenario.from_dict keys; its random_* flags then decide which random processes run, its scripted
+disturbances and faults play on the episode clock, its commands are not used: commands come from
+/cmd_vel to the controller), water_enabled, publish_ground_truth, executor, and the read-only
+physics_dt / tick_dt of robot_spec. See ``ros2 param describe`` (descriptors) for ranges.
+
+Safety: commands need exactly 12 joint targets and 4 thrusts, all finite (otherwise rejected with a
+warning at most once per second, the last valid command is held); valid ones are clamped to the
+joint range and thrust limits and applied together. Watchdog: no valid command for
+``watchdog_timeout_s`` (0.2 s) of sim time -> zero thrust, joints held at the nominal pose.
 """
+
+from __future__ import annotations
+
+import math
 import signal
 import sys
+import threading
+import time
 
+import numpy as np
 import rclpy
+from rcl_interfaces.msg import FloatingPointRange, ParameterDescriptor, SetParametersResult
+from rclpy.exceptions import ParameterException
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
+from rclpy.qos import QoSDurabilityPolicy, QoSHistoryPolicy, QoSProfile, QoSReliabilityPolicy, qos_profile_sensor_data
 from rclpy.signals import SignalHandlerOptions
 
+from apc_msgs.msg import ActuatorCommand, SimGroundTruth, ThrustFeedback
+from apc_msgs.srv import InjectFault, SetDisturbance
+from nav_msgs.msg import Odometry
+from rosgraph_msgs.msg import Clock
+from sensor_msgs.msg import Imu, JointState
+from std_srvs.srv import Trigger
 
-class _Terminate(Exception):
-    """Raised from the SIGTERM handler to leave the spin loop."""
+from apc_sim import robot_spec as spec
+from apc_sim import ros_conversions as conv
+from apc_sim import world_processes as world
+from apc_sim.sim_setup import default_scenario, load_scenario, make_sim_env, make_sim_env_config, reset_sim_env
+
+#: Reliable, keep-last-10: commands (what the controller publishes and the simulator takes).
+COMMAND_QOS = QoSProfile(history=QoSHistoryPolicy.KEEP_LAST, depth=10,
+                         reliability=QoSReliabilityPolicy.RELIABLE, durability=QoSDurabilityPolicy.VOLATILE)
+#: /clock as rosgraph expects it (reliable, depth 1 would drop nothing on localhost either).
+CLOCK_QOS = QoSProfile(history=QoSHistoryPolicy.KEEP_LAST, depth=10,
+                       reliability=QoSReliabilityPolicy.RELIABLE, durability=QoSDurabilityPolicy.VOLATILE)
+
+MODES = ("lockstep", "realtime")
 
 
-def _on_sigterm(signum, frame):
-    raise _Terminate()
+def make_executor(node: Node):
+    """The executor named by the node's ``executor`` parameter."""
+    kind = node.get_parameter("executor").value
+    if kind == "events":
+        from rclpy.experimental import EventsExecutor
+        return EventsExecutor()
+    if kind != "single":
+        raise ValueError(f"parameter executor must be 'events' or 'single', got {kind!r}")
+    return SingleThreadedExecutor()
+
+
+#: Set by SIGINT/SIGTERM. The handlers only set it (never raise), so no callback is interrupted
+#: half-way; the spin loops check it at least every 0.1 s and the node exits 0.
+STOP = threading.Event()
+
+
+def _on_signal(signum, frame):
+    STOP.set()
+
+
+def running() -> bool:
+    return not STOP.is_set() and rclpy.ok()
+
+
+def _service(handler):
+    """A service callback that answers success=false with the error instead of dying on one."""
+    def wrapped(self, request, response):
+        try:
+            return handler(self, request, response)
+        except Exception as error:  # noqa: BLE001 - a bad request must not take the simulator down
+            response.success = False
+            response.message = f"{type(error).__name__}: {error}"
+            self.get_logger().error(f"service {handler.__name__} failed: {response.message}")
+            return response
+    wrapped.__name__ = handler.__name__
+    return wrapped
+
+
+def _descriptor(description: str, read_only: bool = False, low: float | None = None,
+                high: float | None = None) -> ParameterDescriptor:
+    d = ParameterDescriptor(description=description, read_only=read_only)
+    if low is not None and high is not None:
+        d.floating_point_range = [FloatingPointRange(from_value=float(low), to_value=float(high), step=0.0)]
+    return d
 
 
 class SimNode(Node):
     def __init__(self):
-        super().__init__('sim_node')
-        self.declare_parameter('rate_hz', 50.0)
-        self.declare_parameter('physics_dt', 0.002)
-        self.declare_parameter('water_level_m', 0.0)
-        self.declare_parameter('publish_ground_truth', True)
-        self.declare_parameter('seed', 0)
+        super().__init__("sim_node")
+        p = self.declare_parameter
+        p("physics_dt", spec.PHYSICS_DT_S,
+          _descriptor("physics step [s] (robot_spec; 4 substeps per 50 Hz tick)", read_only=True))
+        p("tick_dt", spec.POLICY_DT_S, _descriptor("control tick [s] (robot_spec)", read_only=True))
+        p("mode", "lockstep", _descriptor("'lockstep' (wait for each tick's command) or 'realtime'",
+                                          read_only=True))
+        p("real_time_factor", 1.0, _descriptor("realtime mode: sim seconds per wall second", low=0.01, high=100.0))
+        p("lockstep_timeout_s", 0.2, _descriptor("lockstep: wall time to wait for a tick's command", low=0.001,
+                                                 high=60.0))
+        p("lockstep_wait_for_first_command", True,
+          _descriptor("lockstep: hold tick 0 (republished) until the first valid command arrives"))
+        p("watchdog_timeout_s", 0.2, _descriptor("sim time without a valid command before thrust is zeroed",
+                                                 low=0.0, high=60.0))
+        p("disturbance_max_n", 0.0, _descriptor("random disturbance process: each world axis uniform in "
+                                                "[-F, F] N, new every 4 s (0 = none)", low=0.0, high=1000.0))
+        p("fault_probability", 0.0, _descriptor("random thruster faults: probability per thruster per 4 s",
+                                                low=0.0, high=1.0))
+        p("water_current", [0.0, 0.0, 0.0], _descriptor("uniform water current, odom frame [m/s] (3 floats)"))
+        p("noise_enabled", True, _descriptor("sensor noise of Table I on the published sensors"))
+        p("seed", 0, _descriptor("seed of the world processes, initial state and noise (reset re-seeds)",
+                                 read_only=True))
+        p("scenario_file", "", _descriptor("YAML/JSON scenario (Scenario.from_dict keys); '' = none",
+                                           read_only=True))
+        p("water_enabled", True, _descriptor("water (fluid forces, buoyancy); false = land with a floor",
+                                             read_only=True))
+        p("publish_ground_truth", True, _descriptor("publish /sim/ground_truth"))
+        p("executor", "events", _descriptor("rclpy executor: 'events' (rclpy.experimental.EventsExecutor, "
+                                            "lower overhead) or 'single' (SingleThreadedExecutor)",
+                                            read_only=True))
+        g = self.get_parameter
+        # Parameters read every tick, cached (kept current by _on_set_parameters).
+        self._p = {name: g(name).value for name in ("real_time_factor", "lockstep_timeout_s", "watchdog_timeout_s",
+                                                    "lockstep_wait_for_first_command", "publish_ground_truth")}
+
+        self.mode = g("mode").value
+        if self.mode not in MODES:
+            raise ValueError(f"parameter mode must be one of {MODES}, got {self.mode!r}")
+        current = self._check_current(g("water_current").value)
+        self.seed = int(g("seed").value)
+        cfg = make_sim_env_config(g("disturbance_max_n").value, g("fault_probability").value, current,
+                                  g("noise_enabled").value, g("water_enabled").value)
+        scenario_file = g("scenario_file").value
+        # No scenario: random processes per the parameters (both off by default), no random commands.
+        scenario = load_scenario(scenario_file) if scenario_file else default_scenario()
+        self.env = make_sim_env(cfg, self.seed, scenario)
+
+        # Command state.
+        self.tick = 0
+        self._held_joint = spec.NOMINAL_JOINT_POS_RAD.copy()
+        self._held_thrust = np.zeros(spec.NUM_THRUSTERS)
+        self._last_cmd_tick: int | None = None  # tick at which the last valid command arrived
+        self._cmd_for_tick = False
+        self._watchdog_tripped = False
+        self.commands_received = 0
+        self.commands_rejected = 0
+
+        # Topics.
+        sensor = qos_profile_sensor_data
+        self.pub_clock = self.create_publisher(Clock, "/clock", CLOCK_QOS)
+        self.pub_truth = self.create_publisher(SimGroundTruth, "/sim/ground_truth", 10)
+        self.pub_imu = self.create_publisher(Imu, "/imu", sensor)
+        self.pub_odom = self.create_publisher(Odometry, "/odom", sensor)
+        self.pub_thrust = self.create_publisher(ThrustFeedback, "/thrust_feedback", sensor)
+        self.pub_joints = self.create_publisher(JointState, "/joint_states", sensor)
+        self.create_subscription(ActuatorCommand, "/apc/actuator_cmd", self._on_command, COMMAND_QOS)
+        self.create_service(Trigger, "/sim/reset", self._on_reset)
+        self.create_service(InjectFault, "/sim/inject_fault", self._on_inject_fault)
+        self.create_service(SetDisturbance, "/sim/set_disturbance", self._on_set_disturbance)
+        self.add_on_set_parameters_callback(self._on_set_parameters)
+        self._init_messages()
+
         self.get_logger().info(
-            'sim_node started (placeholder: the simulator core is not wired in yet), '
-            f"rate_hz={self.get_parameter('rate_hz').value}")
+            f"sim_node started: mode={self.mode}, physics_dt={spec.PHYSICS_DT_S} s, tick={spec.POLICY_DT_S} s, "
+            f"water={'on' if cfg.water.enabled else 'off'}, noise={'on' if cfg.noise.enabled else 'off'}, "
+            f"disturbance_max_n={cfg.disturbance_max_n}, fault_probability={cfg.fault_probability}, "
+            f"seed={self.seed}, scenario={scenario_file or 'none'}")
+
+    # ------------------------------------------------------------------------------------------
+    # Parameters
+    @staticmethod
+    def _check_current(value) -> tuple[float, float, float]:
+        current = tuple(float(v) for v in value)
+        if len(current) != 3 or not all(math.isfinite(v) for v in current):
+            raise ValueError(f"water_current must be 3 finite floats [m/s], got {list(value)}")
+        return current
+
+    def _on_set_parameters(self, params) -> SetParametersResult:
+        cfg = self.env.cfg
+        updates = []
+        for prm in params:
+            name, value = prm.name, prm.value
+            try:
+                if name == "disturbance_max_n":
+                    if not (math.isfinite(value) and value >= 0):
+                        raise ValueError("must be a finite value >= 0")
+                    updates.append(lambda v=value: setattr(cfg, "disturbance_max_n", float(v)))
+                elif name == "fault_probability":
+                    if not 0.0 <= value <= 1.0:
+                        raise ValueError("must be in [0, 1]")
+                    updates.append(lambda v=value: setattr(cfg, "fault_probability", float(v)))
+                elif name == "water_current":
+                    current = self._check_current(value)
+                    updates.append(lambda c=current: self._set_current(c))
+                elif name == "noise_enabled":
+                    updates.append(lambda v=value: setattr(cfg.noise, "enabled", bool(v)))
+                elif name in ("real_time_factor", "lockstep_timeout_s"):
+                    if not (math.isfinite(value) and value > 0):
+                        raise ValueError("must be > 0")
+                elif name == "watchdog_timeout_s":
+                    if not (math.isfinite(value) and value >= 0):
+                        raise ValueError("must be >= 0")
+            except (TypeError, ValueError) as error:
+                return SetParametersResult(successful=False, reason=f"{name}: {error}")
+        for update in updates:
+            update()
+        for prm in params:
+            if prm.name in self._p:
+                self._p[prm.name] = prm.value
+        return SetParametersResult(successful=True)
+
+    def _set_current(self, current) -> None:
+        self.env.cfg.water.current_mps = tuple(current)
+        if self.env.cfg.water.enabled:
+            self.env.model.opt.wind[:] = current
+
+    # ------------------------------------------------------------------------------------------
+    # Messages
+    def _init_messages(self) -> None:
+        noise = self.env.cfg.noise
+        self._msg_clock = Clock()
+        self._msg_joints = JointState()
+        self._msg_joints.header.frame_id = spec.BASE_FRAME
+        self._msg_joints.name = list(spec.JOINT_NAMES)
+        self._msg_imu = Imu()
+        self._msg_imu.header.frame_id = spec.IMU_FRAME
+        self._msg_odom = Odometry()
+        self._msg_odom.header.frame_id = spec.ODOM_FRAME
+        self._msg_odom.child_frame_id = spec.BASE_FRAME
+        self._msg_thrust = ThrustFeedback()
+        self._msg_thrust.header.frame_id = spec.BASE_FRAME
+        self._msg_truth = SimGroundTruth()
+        self._msg_truth.header.frame_id = spec.ODOM_FRAME
+        self._noise_covariances(noise)
+
+    def _noise_covariances(self, noise) -> None:
+        on = noise.enabled
+        ang = conv.uniform_variance(noise.ang_vel_radps if on else 0.0)
+        lin = conv.uniform_variance(noise.lin_vel_mps if on else 0.0)
+        tiny = conv.uniform_variance(0.0)  # noise-free quantities (simulated exactly)
+        self._msg_imu.orientation_covariance = conv.diagonal_covariance([tiny] * 3)
+        self._msg_imu.angular_velocity_covariance = conv.diagonal_covariance([ang] * 3)
+        self._msg_imu.linear_acceleration_covariance = conv.diagonal_covariance([tiny] * 3)
+        self._msg_odom.pose.covariance = conv.diagonal_covariance([tiny] * 6)
+        self._msg_odom.twist.covariance = conv.diagonal_covariance([lin] * 3 + [ang] * 3)
+        self._noise_on = on
+
+    def publish_state(self) -> None:
+        """Publish the state of the current tick (everything stamped tick * 0.02 s)."""
+        env, r = self.env, self.env.readings
+        stamp = conv.tick_to_time(self.tick)
+        if self.env.cfg.noise.enabled != self._noise_on:
+            self._noise_covariances(self.env.cfg.noise)
+        self._msg_clock.clock = stamp
+        self.pub_clock.publish(self._msg_clock)
+
+        quat = r.quat_wxyz[0]
+        if self._p["publish_ground_truth"]:
+            t = self._msg_truth
+            t.header.stamp = stamp
+            t.disturbance_force_n = conv.vector3(env.disturbance_force_world_n[0])
+            t.disturbance_force_body_n = conv.vector3(env.disturbance_force_body_n[0])
+            t.thruster_health = env.thrusters.health[0].tolist()
+            self.pub_truth.publish(t)
+
+        imu = self._msg_imu
+        imu.header.stamp = stamp
+        imu.orientation = conv.quat_wxyz_to_msg(quat)
+        imu.angular_velocity = conv.vector3(r.base_ang_vel_radps[0])
+        imu.linear_acceleration = conv.vector3(r.linear_accel_mps2[0])
+        self.pub_imu.publish(imu)
+
+        odom = self._msg_odom
+        odom.header.stamp = stamp
+        pos = r.position_m[0]
+        odom.pose.pose.position.x, odom.pose.pose.position.y, odom.pose.pose.position.z = (float(v) for v in pos)
+        odom.pose.pose.orientation = imu.orientation
+        odom.twist.twist.linear = conv.vector3(r.base_lin_vel_mps[0])
+        odom.twist.twist.angular = imu.angular_velocity
+        self.pub_odom.publish(odom)
+
+        thrust = self._msg_thrust
+        thrust.header.stamp = stamp
+        thrust.thrusts_n = r.thrust_feedback_n[0].tolist()
+        self.pub_thrust.publish(thrust)
+
+        joints = self._msg_joints
+        joints.header.stamp = stamp
+        joints.position = r.joint_pos_rad[0].tolist()
+        joints.velocity = r.joint_vel_radps[0].tolist()
+        joints.effort = r.joint_torque_nm[0].tolist()
+        self.pub_joints.publish(joints)  # last: a controller ticking on it has the whole tick
+
+    # ------------------------------------------------------------------------------------------
+    # Commands, watchdog, stepping
+    def _on_command(self, msg: ActuatorCommand) -> None:
+        try:
+            joints, thrusts = conv.validate_actuator_arrays(msg.joint_position_targets_rad, msg.thrusts_n)
+        except ValueError as error:
+            self.commands_rejected += 1
+            self.get_logger().warning(f"rejected /apc/actuator_cmd ({error}); holding the last valid command "
+                                      f"[{self.commands_rejected} rejected so far]", throttle_duration_sec=1.0)
+            return
+        self._held_joint, self._held_thrust = spec.clamp_commands(joints, thrusts)
+        self.commands_received += 1
+        self._last_cmd_tick = self.tick
+        if self._watchdog_tripped:
+            self._watchdog_tripped = False
+            self.get_logger().info("actuator commands resumed: watchdog released")
+        stamp_ns = conv.time_to_ns(msg.header.stamp)
+        tick_ns = self.tick * conv.NANOSECONDS_PER_TICK
+        if stamp_ns >= tick_ns or stamp_ns == 0:  # older stamps: a late reply, held but not this tick's
+            self._cmd_for_tick = True
+
+    def _command_to_apply(self) -> tuple[np.ndarray, np.ndarray]:
+        timeout_ticks = self._p["watchdog_timeout_s"] / spec.POLICY_DT_S
+        if self._last_cmd_tick is None:
+            return spec.NOMINAL_JOINT_POS_RAD, np.zeros(spec.NUM_THRUSTERS)
+        if self.tick - self._last_cmd_tick > timeout_ticks + 1e-9:
+            if not self._watchdog_tripped:
+                self._watchdog_tripped = True
+                self.get_logger().warning(
+                    f"watchdog: no valid /apc/actuator_cmd for "
+                    f"{(self.tick - self._last_cmd_tick) * spec.POLICY_DT_S:.2f} s of sim time: zero thrust, "
+                    f"joints held at the nominal pose")
+            return spec.NOMINAL_JOINT_POS_RAD, np.zeros(spec.NUM_THRUSTERS)
+        return self._held_joint, self._held_thrust
+
+    def advance(self) -> None:
+        """Step the physics one tick with the command the watchdog allows, then publish the new state."""
+        joints, thrusts = self._command_to_apply()
+        self.env.step_commands(joints, thrusts)
+        self.tick += 1
+        self._cmd_for_tick = False
+        self.publish_state()
+
+    # ------------------------------------------------------------------------------------------
+    # Services
+    @_service
+    def _on_reset(self, request, response):
+        reset_sim_env(self.env, self.seed)  # every reset starts the same, seeded episode
+        self._held_joint = spec.NOMINAL_JOINT_POS_RAD.copy()
+        self._held_thrust = np.zeros(spec.NUM_THRUSTERS)
+        # Sim time keeps increasing (use_sim_time nodes dislike time jumping back): the reset state is
+        # a new tick, published now; in lockstep the controller's reply to it advances the sim.
+        self.tick += 1
+        self._cmd_for_tick = False
+        self.publish_state()
+        response.success = True
+        response.message = f"episode reset (seed {self.seed}) at sim time {self.tick * spec.POLICY_DT_S:.2f} s"
+        self.get_logger().info(response.message)
+        return response
+
+    @_service
+    def _on_inject_fault(self, request, response):
+        index, health = int(request.thruster_index), float(request.health)
+        if not 0 <= index < spec.NUM_THRUSTERS:
+            response.success = False
+            response.message = f"thruster_index must be 0..{spec.NUM_THRUSTERS - 1} (FL, FR, RL, RR), got {index}"
+        elif not (math.isfinite(health) and 0.0 <= health <= 1.0):
+            response.success = False
+            response.message = f"health must be in [0, 1], got {health}"
+        else:
+            self.env.thrusters.set_health(0, index, health)
+            response.success = True
+            response.message = f"thruster {index} ({spec.LEG_NAMES[index]}) health set to {health:.2f}"
+        self._log_service("/sim/inject_fault", response)
+        return response
+
+    @_service
+    def _on_set_disturbance(self, request, response):
+        if request.use_random_process:
+            self.env.set_disturbance(None)
+            if self.env.scenario is None or self.env.scenario.random_disturbances:  # a fresh draw now
+                force, point = world.sample_disturbances(self.env.rng, self.env.cfg, 1)
+            else:  # the scenario has no random process: back to no force (until its next event)
+                force, point = np.zeros((1, 3)), np.zeros((1, 3))
+            self.env.disturbance_force_world_n[0] = force[0]
+            self.env.disturbance_point_body_m[0] = point[0]
+            response.success = True
+            response.message = (f"random disturbance process (disturbance_max_n="
+                                f"{self.env.cfg.disturbance_max_n} N)")
+        else:
+            force = conv.vector3_to_array(request.force_n)
+            if not np.all(np.isfinite(force)):
+                response.success = False
+                response.message = f"force_n must be finite, got {force.tolist()}"
+            else:
+                self.env.set_disturbance(force)
+                response.success = True
+                response.message = f"constant disturbance {force.tolist()} N (odom frame) at the trunk centre"
+        self._log_service("/sim/set_disturbance", response)
+        return response
+
+    def _log_service(self, name: str, response) -> None:
+        # (rclpy refuses one call site logging at two severities: two call sites)
+        if response.success:
+            self.get_logger().info(f"{name}: {response.message}")
+        else:
+            self.get_logger().warning(f"{name}: {response.message}")
+
+    # ------------------------------------------------------------------------------------------
+    # Main loops
+    def run(self, executor: SingleThreadedExecutor) -> None:
+        self.publish_state()
+        if self.mode == "lockstep":
+            self._run_lockstep(executor)
+        else:
+            self._run_realtime(executor)
+
+    def _run_lockstep(self, executor) -> None:
+        published = time.monotonic()
+        waiting_logged = False
+        while running():
+            timeout = self._p["lockstep_timeout_s"]
+            waited = time.monotonic() - published
+            if self._cmd_for_tick:
+                self.advance()
+                published = time.monotonic()
+                continue
+            if waited >= timeout:
+                if self._last_cmd_tick is None and self._p["lockstep_wait_for_first_command"]:
+                    if not waiting_logged:
+                        waiting_logged = True
+                        self.get_logger().info("lockstep: waiting for the first /apc/actuator_cmd "
+                                               "(republishing the current tick)")
+                    self.publish_state()
+                else:
+                    self.advance()  # missing command: the watchdog decides what is applied
+                published = time.monotonic()
+                continue
+            executor.spin_once(timeout_sec=min(timeout - waited, 0.1))
+
+    def _run_realtime(self, executor) -> None:
+        next_tick = time.monotonic()
+        while running():
+            period = spec.POLICY_DT_S / self._p["real_time_factor"]
+            now = time.monotonic()
+            if now >= next_tick:
+                next_tick += period
+                if now - next_tick > 5 * period:  # fell far behind (suspended?): do not burst
+                    next_tick = now + period
+                self.advance()
+                continue
+            executor.spin_once(timeout_sec=min(next_tick - now, 0.1))
 
 
 def main(args=None):
-    # rclpy handles SIGINT (shutdown -> ExternalShutdownException / KeyboardInterrupt);
-    # SIGTERM is ours so that `kill <pid>` also ends with exit code 0.
-    rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.SIGINT)
-    signal.signal(signal.SIGTERM, _on_sigterm)
+    # SIGINT and SIGTERM are ours (rclpy's handler off): both end the spin loop, exit code 0.
+    rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
+    signal.signal(signal.SIGINT, _on_signal)
+    signal.signal(signal.SIGTERM, _on_signal)
     node = None
+    rc = 0
     try:
-        node = SimNode()
-        executor = SingleThreadedExecutor()
+        try:
+            node = SimNode()
+            executor = make_executor(node)
+        except (ValueError, OSError, ParameterException) as error:  # bad parameters or scenario file
+            print(f"[sim_node] ERROR: cannot start: {error}", file=sys.stderr, flush=True)
+            return 1
         executor.add_node(node)
-        while rclpy.ok():
-            executor.spin_once(timeout_sec=0.1)  # short timeout: Python signal handlers run
-    except (KeyboardInterrupt, ExternalShutdownException, _Terminate):
+        node.run(executor)
+    except (KeyboardInterrupt, ExternalShutdownException):
         pass
     finally:
+        signal.signal(signal.SIGINT, signal.SIG_IGN)
         signal.signal(signal.SIGTERM, signal.SIG_IGN)
         if node is not None:
-            if node.context.ok():  # after SIGINT rclpy has already shut the context down
-                node.get_logger().info('sim_node shutting down')
+            if node.context.ok():
+                node.get_logger().info("sim_node shutting down")
+            node.env.close()
             node.destroy_node()
         rclpy.try_shutdown()
-    return 0
+    return rc
 
 
-if __name__ == '__main__':
+if __name__ == "__main__":
     sys.exit(main())

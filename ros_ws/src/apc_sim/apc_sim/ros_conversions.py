@@ -1,0 +1,121 @@
+"""Conversions between the ROS-free simulator core and ROS 2 messages (shared by sim_node and apc_node).
+
+Only message filling and reading lives here: no node, no timing. Conventions (REP 103 / REP 105):
+  - ``odom`` is the world-fixed frame (ENU, z up), ``base_link`` the trunk (x forward, y left, z up),
+    ``imu_link`` coincides with ``base_link`` in this model;
+  - quaternions are (w, x, y, z) in the core and (x, y, z, w) fields in ROS messages;
+  - /odom twist is expressed in ``child_frame_id`` = base_link (body frame), as nav_msgs specifies.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from builtin_interfaces.msg import Time
+from geometry_msgs.msg import Quaternion, Vector3
+
+from apc_sim import robot_spec as spec
+from apc_sim.observation import quat_wxyz_to_rotmat
+
+NANOSECONDS_PER_TICK: int = int(round(spec.POLICY_DT_S * 1e9))  # 20 000 000
+
+
+# ----------------------------------------------------------------------------------------------
+# Time
+def tick_to_time(tick: int) -> Time:
+    """Simulation time of tick ``tick`` (tick * POLICY_DT_S) as a builtin_interfaces/Time, exactly."""
+    ns = int(tick) * NANOSECONDS_PER_TICK
+    return Time(sec=ns // 1_000_000_000, nanosec=ns % 1_000_000_000)
+
+
+def time_to_ns(stamp: Time) -> int:
+    return int(stamp.sec) * 1_000_000_000 + int(stamp.nanosec)
+
+
+def ns_to_time(ns: int) -> Time:
+    ns = int(ns)
+    return Time(sec=ns // 1_000_000_000, nanosec=ns % 1_000_000_000)
+
+
+# ----------------------------------------------------------------------------------------------
+# Geometry
+def vector3(values) -> Vector3:
+    x, y, z = (float(v) for v in values)
+    return Vector3(x=x, y=y, z=z)
+
+
+def vector3_to_array(v: Vector3) -> np.ndarray:
+    return np.array([v.x, v.y, v.z], dtype=float)
+
+
+def quat_wxyz_to_msg(quat_wxyz) -> Quaternion:
+    w, x, y, z = (float(q) for q in quat_wxyz)
+    return Quaternion(x=x, y=y, z=z, w=w)
+
+
+def quat_msg_to_wxyz(q: Quaternion) -> np.ndarray:
+    """A ROS quaternion (x, y, z, w fields) as the core's (w, x, y, z) array, normalised."""
+    quat = np.array([q.w, q.x, q.y, q.z], dtype=float)
+    norm = float(np.linalg.norm(quat))
+    if not math.isfinite(norm) or norm < 1e-9:
+        raise ValueError(f"invalid orientation quaternion {quat.tolist()}")
+    return quat / norm
+
+
+def body_to_world(quat_wxyz, vec_body) -> np.ndarray:
+    """Rotate a body-frame vector into the world (odom) frame."""
+    return quat_wxyz_to_rotmat(np.asarray(quat_wxyz, float)) @ np.asarray(vec_body, float)
+
+
+def diagonal_covariance(variances) -> list[float]:
+    """A row-major n x n covariance with the given diagonal (as the flat list ROS messages use)."""
+    variances = [float(v) for v in variances]
+    n = len(variances)
+    cov = [0.0] * (n * n)
+    for i, v in enumerate(variances):
+        cov[i * n + i] = v
+    return cov
+
+
+def uniform_variance(half_width: float, floor: float = 1e-12) -> float:
+    """Variance of uniform noise in [-a, a] (a^2 / 3); a tiny floor instead of 0 ("unknown" in ROS)."""
+    return max(float(half_width) ** 2 / 3.0, floor)
+
+
+# ----------------------------------------------------------------------------------------------
+# Joint states
+def joint_arrays_by_name(names, values, what: str = "position") -> np.ndarray:
+    """Reorder a JointState array given with ``names`` into robot_spec.JOINT_NAMES order.
+
+    Raises ValueError when a joint is missing or the array is too short or not finite.
+    """
+    names = list(names)
+    values = list(values)
+    if len(values) < len(names):
+        raise ValueError(f"joint_states {what} has {len(values)} values for {len(names)} names")
+    if names == list(spec.JOINT_NAMES):
+        out = np.asarray(values[:spec.NUM_JOINTS], dtype=float)
+    else:
+        index = {name: i for i, name in enumerate(names)}
+        missing = [name for name in spec.JOINT_NAMES if name not in index]
+        if missing:
+            raise ValueError(f"joint_states lacks joints {missing}")
+        out = np.array([values[index[name]] for name in spec.JOINT_NAMES], dtype=float)
+    if not np.all(np.isfinite(out)):
+        raise ValueError(f"joint_states {what} is not finite")
+    return out
+
+
+# ----------------------------------------------------------------------------------------------
+# Actuator commands
+def validate_actuator_arrays(joint_targets, thrusts) -> tuple[np.ndarray, np.ndarray]:
+    """(joint targets (12,), thrusts (4,)) as float arrays; ValueError naming what is wrong."""
+    joint_targets = np.asarray(joint_targets, dtype=float)
+    thrusts = np.asarray(thrusts, dtype=float)
+    if joint_targets.shape != (spec.NUM_JOINTS,) or thrusts.shape != (spec.NUM_THRUSTERS,):
+        raise ValueError(f"ActuatorCommand needs {spec.NUM_JOINTS} joint targets and {spec.NUM_THRUSTERS} "
+                         f"thrusts, got {joint_targets.size} and {thrusts.size}")
+    if not (np.all(np.isfinite(joint_targets)) and np.all(np.isfinite(thrusts))):
+        raise ValueError("ActuatorCommand contains non-finite values")
+    return joint_targets, thrusts

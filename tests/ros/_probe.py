@@ -1,0 +1,174 @@
+"""A test-side ROS 2 participant: records the stack's topics, publishes /cmd_vel, calls services.
+
+It runs in its own rclpy Context with its executor spinning in a background thread, so tests can
+poll what it recorded with ``conftest.wait_for``.
+"""
+from __future__ import annotations
+
+import threading
+import time
+from collections import defaultdict, deque
+
+import rclpy
+from rclpy.context import Context
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.node import Node
+from rclpy.qos import QoSHistoryPolicy, QoSProfile, QoSReliabilityPolicy
+
+from apc_msgs.msg import ActuatorCommand, DisturbanceEstimate, SimGroundTruth, ThrustFeedback
+from apc_msgs.srv import InjectFault, SetDisturbance
+from diagnostic_msgs.msg import DiagnosticArray
+from geometry_msgs.msg import Twist
+from nav_msgs.msg import Odometry
+from rosgraph_msgs.msg import Clock
+from sensor_msgs.msg import Imu, JointState
+from std_srvs.srv import Trigger
+
+# Deep reader queues: the probe must not drop what it is slow to take.
+SENSOR = QoSProfile(history=QoSHistoryPolicy.KEEP_LAST, depth=200, reliability=QoSReliabilityPolicy.BEST_EFFORT)
+RELIABLE = QoSProfile(history=QoSHistoryPolicy.KEEP_LAST, depth=200, reliability=QoSReliabilityPolicy.RELIABLE)
+TOPICS = {
+    "/clock": (Clock, RELIABLE),
+    "/joint_states": (JointState, SENSOR),
+    "/imu": (Imu, SENSOR),
+    "/odom": (Odometry, SENSOR),
+    "/thrust_feedback": (ThrustFeedback, SENSOR),
+    "/sim/ground_truth": (SimGroundTruth, RELIABLE),
+    "/apc/actuator_cmd": (ActuatorCommand, RELIABLE),
+    "/apc/disturbance_estimate": (DisturbanceEstimate, RELIABLE),
+    "/diagnostics": (DiagnosticArray, RELIABLE),
+}
+SERVICES = {"/sim/reset": Trigger, "/sim/inject_fault": InjectFault, "/sim/set_disturbance": SetDisturbance}
+#: What most tests need.
+DEFAULT_TOPICS = ("/clock", "/odom", "/thrust_feedback", "/sim/ground_truth", "/apc/actuator_cmd",
+                  "/apc/disturbance_estimate", "/diagnostics")
+
+
+def stamp_s(msg) -> float:
+    """header.stamp (or Clock.clock) in seconds."""
+    t = msg.clock if isinstance(msg, Clock) else msg.header.stamp
+    return t.sec + t.nanosec * 1e-9
+
+
+class Probe:
+    def __init__(self, name: str = "apc_test_probe", topics=None, maxlen: int = 50000):
+        self.ctx = Context()
+        rclpy.init(context=self.ctx)
+        self.node = Node(name, context=self.ctx)
+        self._lock = threading.Lock()
+        self._msgs: dict[str, deque] = defaultdict(lambda: deque(maxlen=maxlen))
+        for topic in (topics or DEFAULT_TOPICS):
+            msg_type, qos = TOPICS[topic]
+            self.node.create_subscription(msg_type, topic, self._recorder(topic), qos)
+        self.cmd_vel_pub = self.node.create_publisher(Twist, "/cmd_vel", 10)
+        self.actuator_pub = self.node.create_publisher(ActuatorCommand, "/apc/actuator_cmd", 10)
+        # Clients are made before the executor thread starts (and kept: destroying one while it spins is racy).
+        self._clients = {name: self.node.create_client(srv_type, name) for name, srv_type in SERVICES.items()}
+        self._cmd = None
+        self._cmd_rate = 100.0
+        self._stop = threading.Event()
+        self._executor = SingleThreadedExecutor(context=self.ctx)
+        self._executor.add_node(self.node)
+        self._spin_thread = threading.Thread(target=self._spin, daemon=True)
+        self._spin_thread.start()
+        self._cmd_thread = threading.Thread(target=self._publish_cmd_vel, daemon=True)
+        self._cmd_thread.start()
+
+    # -- recording -------------------------------------------------------------------------
+    def _recorder(self, topic):
+        def record(msg):
+            with self._lock:
+                self._msgs[topic].append((time.monotonic(), msg))
+        return record
+
+    def _spin(self):
+        while not self._stop.is_set():
+            try:
+                self._executor.spin_once(timeout_sec=0.05)
+            except Exception:  # context shut down at close()
+                if self._stop.is_set():
+                    return
+                raise
+
+    def messages(self, topic: str) -> list:
+        """The messages received on ``topic`` so far (oldest first)."""
+        with self._lock:
+            return [m for _, m in self._msgs[topic]]
+
+    def timed(self, topic: str) -> list:
+        """(monotonic arrival time, message) pairs received on ``topic``."""
+        with self._lock:
+            return list(self._msgs[topic])
+
+    def count(self, topic: str) -> int:
+        with self._lock:
+            return len(self._msgs[topic])
+
+    def latest(self, topic: str):
+        with self._lock:
+            q = self._msgs[topic]
+            return q[-1][1] if q else None
+
+    def clear(self, topic: str | None = None) -> None:
+        with self._lock:
+            for t in ([topic] if topic else list(self._msgs)):
+                self._msgs[t].clear()
+
+    def sim_time(self) -> float:
+        """The latest /clock [s] (-1 before any)."""
+        msg = self.latest("/clock")
+        return stamp_s(msg) if msg is not None else -1.0
+
+    def wait_sim_time(self, t_s: float, timeout: float = 120.0) -> float:
+        from ._util import wait_for
+        wait_for(lambda: self.sim_time() >= t_s, timeout=timeout, what=f"sim time {t_s:.2f} s (at {self.sim_time():.2f})")
+        return self.sim_time()
+
+    def window(self, topic: str, t0: float, t1: float) -> list:
+        """Messages whose stamp lies in [t0, t1] (seconds)."""
+        return [m for m in self.messages(topic) if t0 - 1e-9 <= stamp_s(m) <= t1 + 1e-9]
+
+    # -- /cmd_vel ----------------------------------------------------------------------------
+    def set_cmd_vel(self, vx=0.0, vy=0.0, vz=0.0, yaw_rate=0.0, rate_hz: float = 100.0) -> None:
+        """Publish this Twist continuously at ``rate_hz`` (wall clock) until changed or ``stop_cmd_vel``."""
+        msg = Twist()
+        msg.linear.x, msg.linear.y, msg.linear.z, msg.angular.z = float(vx), float(vy), float(vz), float(yaw_rate)
+        self._cmd_rate = rate_hz
+        self._cmd = msg
+
+    def stop_cmd_vel(self) -> None:
+        self._cmd = None
+
+    def _publish_cmd_vel(self):
+        while not self._stop.is_set():
+            cmd = self._cmd
+            if cmd is not None:
+                try:
+                    self.cmd_vel_pub.publish(cmd)
+                except Exception:
+                    if self._stop.is_set():
+                        return
+                    raise
+            time.sleep(1.0 / self._cmd_rate)
+
+    # -- services ------------------------------------------------------------------------------
+    def call(self, srv_type, name: str, request, timeout: float = 30.0):
+        client = self._clients[name]
+        if not client.wait_for_service(timeout_sec=timeout):
+            raise AssertionError(f"service {name} not available after {timeout} s")
+        future = client.call_async(request)
+        deadline = time.monotonic() + timeout
+        while not future.done():
+            if time.monotonic() > deadline:
+                raise AssertionError(f"service {name} did not answer within {timeout} s")
+            time.sleep(0.01)
+        return future.result()
+
+    def close(self) -> None:
+        self._stop.set()
+        self._cmd = None
+        self._cmd_thread.join(2.0)
+        self._spin_thread.join(2.0)
+        self._executor.shutdown(timeout_sec=1.0)
+        self.node.destroy_node()
+        rclpy.try_shutdown(context=self.ctx)

@@ -1,0 +1,103 @@
+"""Fixtures of the ROS tests: policy bundles, the test probe, and starting the two nodes with `ros2 run`.
+
+Bundles: ``bundle_path`` is policies/apc32 when it exists (the trained APC policy), else a smoke
+bundle made once per session with ``scripts/train.py --smoke`` (about 20 s). ``trained_bundle``
+skips the behavioural tests until policies/apc32 exists (APC_TEST_TRAINED_POLICY overrides it).
+"""
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from ._util import REPO_ROOT, node_env
+
+TRAINED_APC = REPO_ROOT / "policies" / "apc32"
+TRAINED_PPO = REPO_ROOT / "policies" / "ppo"
+
+
+def _is_bundle(path: Path) -> bool:
+    return (path / "manifest.json").is_file() and (path / "weights.safetensors").is_file()
+
+
+def _smoke_bundle(config: str, out: Path) -> Path:
+    cmd = [sys.executable, str(REPO_ROOT / "scripts" / "train.py"), "--config", config, "--smoke", "--quiet",
+           "--threads", "1", "--runs", str(out / "runs"), "--export", str(out / "bundle")]
+    r = subprocess.run(cmd, env=node_env(), cwd=REPO_ROOT, capture_output=True, text=True, timeout=900)
+    assert r.returncode == 0, f"smoke training failed:\n{r.stdout}\n{r.stderr}"
+    assert _is_bundle(out / "bundle")
+    return out / "bundle"
+
+
+@pytest.fixture(scope="session")
+def bundle_path(tmp_path_factory) -> Path:
+    """An APC bundle (with student and predictor): the trained one if present, else a smoke one."""
+    if _is_bundle(TRAINED_APC):
+        return TRAINED_APC
+    return _smoke_bundle("apc32", tmp_path_factory.mktemp("apc32_smoke"))
+
+
+@pytest.fixture(scope="session")
+def ppo_bundle(tmp_path_factory) -> Path:
+    if _is_bundle(TRAINED_PPO):
+        return TRAINED_PPO
+    return _smoke_bundle("ppo", tmp_path_factory.mktemp("ppo_smoke"))
+
+
+@pytest.fixture(scope="session")
+def trained_bundle() -> Path:
+    override = os.environ.get("APC_TEST_TRAINED_POLICY")
+    path = Path(override) if override else TRAINED_APC
+    if not _is_bundle(path):
+        pytest.skip(f"needs the trained APC policy at {path} (not there yet: training exports it when done)")
+    return path
+
+
+def ros_args(params: dict) -> list[str]:
+    """``--ros-args -p name:=value ...`` with ROS-style values (true/false, [a, b])."""
+    def fmt(v):
+        if isinstance(v, bool):
+            return "true" if v else "false"
+        if isinstance(v, (list, tuple)):
+            return "[" + ",".join(fmt(x) for x in v) + "]"
+        return str(v)
+    args = ["--ros-args"]
+    for k, v in params.items():
+        args += ["-p", f"{k}:={fmt(v)}"]
+    return args
+
+
+@pytest.fixture
+def probe(request):
+    """The test's ROS participant; ``@pytest.mark.probe_topics(...)`` picks what it records."""
+    from ._probe import Probe
+    marker = request.node.get_closest_marker("probe_topics")
+    p = Probe(topics=marker.args if marker else None)
+    yield p
+    p.close()
+
+
+def pytest_configure(config):
+    config.addinivalue_line("markers", "probe_topics(*topics): the topics the probe fixture records")
+
+
+@pytest.fixture
+def stack(start_node):
+    """Start the nodes: ``stack.sim(**params)``, ``stack.apc(policy_path, **params)`` -> NodeProcess."""
+    class Stack:
+        def sim(self, wait=True, **params):
+            p = start_node(["ros2", "run", "apc_sim", "sim_node", *ros_args(params)])
+            if wait:
+                p.wait_for_line(r"sim_node started", timeout=60)
+            return p
+
+        def apc(self, policy_path, wait=True, **params):
+            params = {"use_sim_time": True, "policy_path": str(policy_path), **params}
+            p = start_node(["ros2", "run", "apc_controller", "apc_node", *ros_args(params)])
+            if wait:
+                p.wait_for_line(r"apc_node started", timeout=90)
+            return p
+    return Stack()

@@ -1,0 +1,114 @@
+"""Closed-loop behaviour of the trained APC policy through the two nodes (lockstep, Fast DDS).
+
+These need the trained bundle policies/apc32 (skipped until it exists): a smoke bundle does not
+track or estimate anything.
+"""
+from __future__ import annotations
+
+from ._util import require_sourced_env, wait_for
+
+require_sourced_env()  # before the ROS imports below
+
+import numpy as np
+
+from apc_msgs.srv import InjectFault, SetDisturbance
+from geometry_msgs.msg import Vector3
+
+from apc_sim import robot_spec as spec
+from apc_sim.observation import quat_wxyz_to_rotmat
+
+from ._probe import stamp_s
+
+
+def _mean_vx(probe, t0, t1):
+    odom = probe.window("/odom", t0, t1)
+    assert len(odom) >= 5, f"only {len(odom)} /odom messages in [{t0:.2f}, {t1:.2f}] s"
+    v = np.array([[m.twist.twist.linear.x, m.twist.twist.linear.y, m.twist.twist.linear.z] for m in odom])
+    return v.mean(axis=0)
+
+
+def _first_truth(probe, predicate, what):
+    def find():
+        for m in probe.messages("/sim/ground_truth"):
+            if predicate(m):
+                return m
+        return None
+    return wait_for(find, timeout=60, what=what)
+
+
+def _start(stack, probe, trained_bundle, **cmd):
+    stack.sim()
+    probe.set_cmd_vel(**cmd)
+    stack.apc(trained_bundle)
+    probe.wait_sim_time(0.1, timeout=120)
+
+
+def test_forward_command_is_tracked(stack, probe, trained_bundle):
+    _start(stack, probe, trained_bundle, vx=0.5)
+    probe.wait_sim_time(3.6, timeout=180)
+    v = _mean_vx(probe, 3.0, 3.5)
+    print(f"body velocity over 3.0-3.5 s: {v.round(3).tolist()} (command vx 0.5)")
+    assert abs(v[0] - 0.5) < 0.1, f"vx {v[0]:.3f} m/s after 3 s, commanded 0.5"
+
+
+def test_lateral_disturbance_is_estimated(stack, probe, trained_bundle):
+    _start(stack, probe, trained_bundle)
+    probe.wait_sim_time(2.0, timeout=180)
+    o = probe.latest("/odom").pose.pose.orientation
+    lateral = quat_wxyz_to_rotmat(np.array([o.w, o.x, o.y, o.z]))[:, 1]  # base_link y in odom
+    lateral[2] = 0.0
+    force = 50.0 * lateral / np.linalg.norm(lateral)
+    req = SetDisturbance.Request(use_random_process=False, force_n=Vector3(x=force[0], y=force[1], z=0.0))
+    assert probe.call(SetDisturbance, "/sim/set_disturbance", req).success
+    truth = _first_truth(probe, lambda m: abs(m.disturbance_force_n.x - force[0]) < 1e-9
+                         and abs(m.disturbance_force_n.y - force[1]) < 1e-9, "the disturbance in the ground truth")
+    t_d = stamp_s(truth)
+    probe.wait_sim_time(t_d + 2.2, timeout=180)
+    est = probe.window("/apc/disturbance_estimate", t_d + 1.9, t_d + 2.1)
+    assert est and all(m.header.frame_id == spec.ODOM_FRAME for m in est)
+    f = np.array([[m.force_n.x, m.force_n.y, m.force_n.z] for m in est]).mean(axis=0)
+    err = float(np.linalg.norm(f - np.array([force[0], force[1], 0.0])))
+    print(f"true {force.round(2).tolist()} N, estimated {f.round(2).tolist()} N 2 s later, error {err:.2f} N")
+    assert err < 10.0
+
+
+def test_thruster_failure_is_detected(stack, probe, trained_bundle):
+    _start(stack, probe, trained_bundle, vx=0.5)
+    probe.wait_sim_time(2.0, timeout=180)
+    index = 1  # FR
+    resp = probe.call(InjectFault, "/sim/inject_fault", InjectFault.Request(thruster_index=index, health=0.0))
+    assert resp.success, resp.message
+    truth = _first_truth(probe, lambda m: m.thruster_health[index] == 0.0, "the fault in the ground truth")
+    t_f = stamp_s(truth)
+    probe.wait_sim_time(t_f + 1.1, timeout=180)
+    before = probe.window("/apc/disturbance_estimate", t_f - 0.5, t_f - 0.02)
+    est = probe.window("/apc/disturbance_estimate", t_f + 0.9, t_f + 1.0)
+    assert before and est
+    healthy = np.array([list(m.thruster_health) for m in before]).mean(axis=0)
+    health = np.array([list(m.thruster_health) for m in est]).mean(axis=0)
+    print(f"health estimate before the {spec.LEG_NAMES[index]} failure {healthy.round(3).tolist()}, "
+          f"1 s after {health.round(3).tolist()}")
+    assert healthy[index] > 0.5, "the healthy thruster was not estimated healthy before the fault"
+    assert health[index] < 0.5
+
+
+def test_tracking_recovers_after_controller_restart(stack, probe, trained_bundle):
+    stack.sim()
+    probe.set_cmd_vel(vx=0.5)
+    apc = stack.apc(trained_bundle)
+    probe.wait_sim_time(3.0, timeout=180)
+    apc.kill()
+    t_kill = probe.sim_time()
+
+    def thrust_zero():
+        m = probe.latest("/thrust_feedback")
+        return stamp_s(m) > t_kill and max(abs(x) for x in m.thrusts_n) < 0.05
+    wait_for(thrust_zero, timeout=60, what="thrust feedback to decay to zero")
+    stack.apc(trained_bundle)
+    t_restart = wait_for(lambda: next((stamp_s(c) for c in probe.messages("/apc/actuator_cmd")
+                                       if stamp_s(c) > t_kill + 0.2), None), timeout=120,
+                         what="commands from the restarted controller")
+    probe.wait_sim_time(t_restart + 3.6, timeout=180)
+    v = _mean_vx(probe, t_restart + 3.0, t_restart + 3.5)
+    print(f"body velocity 3 s after the restart: {v.round(3).tolist()}")
+    assert abs(v[0] - 0.5) < 0.1
