@@ -1,6 +1,7 @@
 #!/usr/bin/env bash
 # The whole pipeline that produced policies/: APC (latent 32, 16, 64), APC w/o Re and the PPO baseline,
 # as two parallel lanes of single-threaded processes (faster in total on 2 cores than one 2-thread run).
+# Budgets are wall-time minutes on this project's 2-core machine (see policies/README.md).
 # Usage: bash scripts/train_all.sh [extra train.py args]   (after bash scripts/setup.sh)
 set -euo pipefail
 cd "$(dirname "${BASH_SOURCE[0]}")/.."
@@ -9,12 +10,12 @@ mkdir -p runs
 export OMP_NUM_THREADS=1
 T="python scripts/train.py --threads 1 --quiet"
 (
-  $T --config apc32 --stage1-minutes "${APC_STAGE1_MIN:-25}" --stage2-minutes "${APC_STAGE2_MIN:-10}" "$@"
-  $T --config apc32_wo_re --stage2-minutes "${APC_STAGE2_MIN:-10}" "$@"
+  $T --config apc32 --stage1-minutes "${APC_STAGE1_MIN:-50}" --stage2-minutes "${APC_STAGE2_MIN:-10}" "$@"
+  $T --config apc32_wo_re --stage2-minutes "${APC_WO_RE_STAGE2_MIN:-8}" "$@"
   $T --config apc16 --stage1-minutes "${APC_ABLATION_STAGE1_MIN:-15}" --stage2-minutes 6 "$@"
 ) > runs/lane_a.log 2>&1 &
 (
-  $T --config ppo --stage1-minutes "${APC_STAGE1_MIN:-25}" "$@"
+  $T --config ppo --stage1-minutes "${APC_STAGE1_MIN:-50}" "$@"
   $T --config apc64 --stage1-minutes "${APC_ABLATION_STAGE1_MIN:-15}" --stage2-minutes 6 "$@"
 ) > runs/lane_b.log 2>&1 &
 wait
