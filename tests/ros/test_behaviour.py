@@ -9,6 +9,8 @@ from ._util import require_sourced_env, wait_for
 
 require_sourced_env()  # before the ROS imports below
 
+import time
+
 import numpy as np
 
 from apc_msgs.srv import InjectFault, SetDisturbance
@@ -37,9 +39,15 @@ def _first_truth(probe, predicate, what):
 
 
 def _start(stack, probe, trained_bundle, **cmd):
-    stack.sim()
+    # The controller first, and only then the simulator (which holds tick 0 until it is answered):
+    # DDS discovery takes seconds here, and a lockstep sim started first would run seconds of sim
+    # time before apc_node has even matched the probe's /cmd_vel.
     probe.set_cmd_vel(**cmd)
     stack.apc(trained_bundle)
+    wait_for(lambda: probe.cmd_vel_pub.get_subscription_count() > 0, timeout=60,
+             what="apc_node subscribed to the probe's /cmd_vel")
+    time.sleep(0.5)
+    stack.sim()
     probe.wait_sim_time(0.1, timeout=120)
 
 

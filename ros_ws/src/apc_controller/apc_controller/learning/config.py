@@ -38,7 +38,7 @@ class Stage2Config:
     gamma: float = 0.2
     reconstruction: bool = True  # False: "w/o Re" (student on the latent loss alone)
     # More faults while the student learns to see them (evaluation keeps the paper's 1 %).
-    env_overrides: dict = field(default_factory=lambda: {"fault_probability": 0.05})
+    env_overrides: dict = field(default_factory=lambda: {"fault_probability": 0.08})
 
 
 @dataclass
