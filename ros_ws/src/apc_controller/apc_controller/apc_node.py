@@ -30,21 +30,19 @@ message and exit code 1.
 from __future__ import annotations
 
 import os
-import signal
 import sys
-import threading
 import time
 from collections import deque
 from pathlib import Path
 
 import numpy as np
 import rclpy
-from rcl_interfaces.msg import FloatingPointRange, ParameterDescriptor, SetParametersResult
+from rcl_interfaces.msg import SetParametersResult
 from rclpy.clock import Clock, ClockType
 from rclpy.exceptions import ParameterException
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
-from rclpy.qos import QoSDurabilityPolicy, QoSHistoryPolicy, QoSProfile, QoSReliabilityPolicy, qos_profile_sensor_data
+from rclpy.qos import qos_profile_sensor_data
 from rclpy.signals import SignalHandlerOptions
 
 from apc_msgs.msg import ActuatorCommand, DisturbanceEstimate, ThrustFeedback
@@ -56,37 +54,13 @@ from std_srvs.srv import Trigger
 
 from apc_sim import robot_spec as spec
 from apc_sim import ros_conversions as conv
+from apc_sim.node_runtime import (COMMAND_QOS, descriptor as _descriptor, ignore_signals, install_signal_handlers,
+                                  make_executor, running)
 from apc_sim.env_config import CommandRanges
 from apc_sim.observation import build_observation
 
-COMMAND_QOS = QoSProfile(history=QoSHistoryPolicy.KEEP_LAST, depth=10,
-                         reliability=QoSReliabilityPolicy.RELIABLE, durability=QoSDurabilityPolicy.VOLATILE)
 COMMAND_LOW, COMMAND_HIGH = (np.array(b, dtype=float) for b in CommandRanges().as_bounds())
 SENSORS = ("imu", "odom", "thrust")  # besides joint_states
-
-
-def make_executor(node: Node):
-    """The executor named by the node's ``executor`` parameter."""
-    kind = node.get_parameter("executor").value
-    if kind == "events":
-        from rclpy.experimental import EventsExecutor
-        return EventsExecutor()
-    if kind != "single":
-        raise ValueError(f"parameter executor must be 'events' or 'single', got {kind!r}")
-    return SingleThreadedExecutor()
-
-
-#: Set by SIGINT/SIGTERM. The handlers only set it (never raise), so no callback is interrupted
-#: half-way; the spin loops check it at least every 0.1 s and the node exits 0.
-STOP = threading.Event()
-
-
-def _on_signal(signum, frame):
-    STOP.set()
-
-
-def running() -> bool:
-    return not STOP.is_set() and rclpy.ok()
 
 
 def repo_root() -> Path:
@@ -103,14 +77,6 @@ def repo_root() -> Path:
 
 def default_policy_path() -> str:
     return str(repo_root() / "policies" / "apc32")
-
-
-def _descriptor(description: str, read_only: bool = False, low: float | None = None,
-                high: float | None = None) -> ParameterDescriptor:
-    d = ParameterDescriptor(description=description, read_only=read_only)
-    if low is not None and high is not None:
-        d.floating_point_range = [FloatingPointRange(from_value=float(low), to_value=float(high), step=0.0)]
-    return d
 
 
 class ApcNode(Node):
@@ -477,8 +443,7 @@ class ApcNode(Node):
 def main(args=None):
     # SIGINT and SIGTERM are ours (rclpy's handler off): both end the spin loop, exit code 0.
     rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
-    signal.signal(signal.SIGINT, _on_signal)
-    signal.signal(signal.SIGTERM, _on_signal)
+    install_signal_handlers()
     node = None
     rc = 0
     try:
@@ -495,8 +460,7 @@ def main(args=None):
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     finally:
-        signal.signal(signal.SIGINT, signal.SIG_IGN)
-        signal.signal(signal.SIGTERM, signal.SIG_IGN)
+        ignore_signals()
         if node is not None:
             if node.context.ok():
                 node.get_logger().info("apc_node shutting down")

@@ -42,14 +42,12 @@ joint range and thrust limits and applied together. Watchdog: no valid command f
 from __future__ import annotations
 
 import math
-import signal
 import sys
-import threading
 import time
 
 import numpy as np
 import rclpy
-from rcl_interfaces.msg import FloatingPointRange, ParameterDescriptor, SetParametersResult
+from rcl_interfaces.msg import SetParametersResult
 from rclpy.exceptions import ParameterException
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
@@ -65,41 +63,16 @@ from std_srvs.srv import Trigger
 
 from apc_sim import robot_spec as spec
 from apc_sim import ros_conversions as conv
+from apc_sim.node_runtime import (COMMAND_QOS, descriptor as _descriptor, ignore_signals, install_signal_handlers,
+                                  make_executor, running)
 from apc_sim import world_processes as world
 from apc_sim.sim_setup import default_scenario, load_scenario, make_sim_env, make_sim_env_config, reset_sim_env
 
-#: Reliable, keep-last-10: commands (what the controller publishes and the simulator takes).
-COMMAND_QOS = QoSProfile(history=QoSHistoryPolicy.KEEP_LAST, depth=10,
-                         reliability=QoSReliabilityPolicy.RELIABLE, durability=QoSDurabilityPolicy.VOLATILE)
 #: /clock as rosgraph expects it (reliable, depth 1 would drop nothing on localhost either).
 CLOCK_QOS = QoSProfile(history=QoSHistoryPolicy.KEEP_LAST, depth=10,
                        reliability=QoSReliabilityPolicy.RELIABLE, durability=QoSDurabilityPolicy.VOLATILE)
 
 MODES = ("lockstep", "realtime")
-
-
-def make_executor(node: Node):
-    """The executor named by the node's ``executor`` parameter."""
-    kind = node.get_parameter("executor").value
-    if kind == "events":
-        from rclpy.experimental import EventsExecutor
-        return EventsExecutor()
-    if kind != "single":
-        raise ValueError(f"parameter executor must be 'events' or 'single', got {kind!r}")
-    return SingleThreadedExecutor()
-
-
-#: Set by SIGINT/SIGTERM. The handlers only set it (never raise), so no callback is interrupted
-#: half-way; the spin loops check it at least every 0.1 s and the node exits 0.
-STOP = threading.Event()
-
-
-def _on_signal(signum, frame):
-    STOP.set()
-
-
-def running() -> bool:
-    return not STOP.is_set() and rclpy.ok()
 
 
 def _service(handler):
@@ -114,14 +87,6 @@ def _service(handler):
             return response
     wrapped.__name__ = handler.__name__
     return wrapped
-
-
-def _descriptor(description: str, read_only: bool = False, low: float | None = None,
-                high: float | None = None) -> ParameterDescriptor:
-    d = ParameterDescriptor(description=description, read_only=read_only)
-    if low is not None and high is not None:
-        d.floating_point_range = [FloatingPointRange(from_value=float(low), to_value=float(high), step=0.0)]
-    return d
 
 
 class SimNode(Node):
@@ -486,8 +451,7 @@ class SimNode(Node):
 def main(args=None):
     # SIGINT and SIGTERM are ours (rclpy's handler off): both end the spin loop, exit code 0.
     rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
-    signal.signal(signal.SIGINT, _on_signal)
-    signal.signal(signal.SIGTERM, _on_signal)
+    install_signal_handlers()
     node = None
     rc = 0
     try:
@@ -502,8 +466,7 @@ def main(args=None):
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     finally:
-        signal.signal(signal.SIGINT, signal.SIG_IGN)
-        signal.signal(signal.SIGTERM, signal.SIG_IGN)
+        ignore_signals()
         if node is not None:
             if node.context.ok():
                 node.get_logger().info("sim_node shutting down")
