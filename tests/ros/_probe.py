@@ -38,7 +38,8 @@ TOPICS = {
     "/apc/disturbance_estimate": (DisturbanceEstimate, RELIABLE),
     "/diagnostics": (DiagnosticArray, RELIABLE),
 }
-SERVICES = {"/sim/reset": Trigger, "/sim/inject_fault": InjectFault, "/sim/set_disturbance": SetDisturbance}
+SERVICES = {"/sim/reset": Trigger, "/sim/inject_fault": InjectFault, "/sim/set_disturbance": SetDisturbance,
+            "/apc_node/reset": Trigger}
 #: What most tests need.
 DEFAULT_TOPICS = ("/clock", "/odom", "/thrust_feedback", "/sim/ground_truth", "/apc/actuator_cmd",
                   "/apc/disturbance_estimate", "/diagnostics")

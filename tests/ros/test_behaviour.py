@@ -16,6 +16,7 @@ import pytest
 
 from apc_msgs.srv import InjectFault, SetDisturbance
 from geometry_msgs.msg import Vector3
+from std_srvs.srv import Trigger
 
 from apc_sim import robot_spec as spec
 from apc_sim.observation import quat_wxyz_to_rotmat
@@ -39,30 +40,38 @@ def _first_truth(probe, predicate, what):
     return wait_for(find, timeout=60, what=what)
 
 
-def _start(stack, probe, trained_bundle, **cmd):
-    # The controller first, and only then the simulator (which holds tick 0 until it is answered):
-    # DDS discovery takes seconds here, and a lockstep sim started first would run seconds of sim
-    # time before apc_node has even matched the probe's /cmd_vel.
+def _start(stack, probe, trained_bundle, **cmd) -> float:
+    """Bring up controller and simulator, then reset both once every participant has matched.
+
+    DDS discovery takes seconds here while lockstep runs at several times real time, so without the
+    reset the first seconds of sim time would be missed by the probe (or run on a zero command).
+    Returns the sim time of the reset: the tests' clocks start there.
+    """
     probe.set_cmd_vel(**cmd)
     stack.apc(trained_bundle)
     wait_for(lambda: probe.cmd_vel_pub.get_subscription_count() > 0, timeout=60,
              what="apc_node subscribed to the probe's /cmd_vel")
-    time.sleep(0.5)
     stack.sim()
-    probe.wait_sim_time(0.1, timeout=120)
+    probe.wait_sim_time(0.5, timeout=120)
+    wait_for(lambda: probe.latest("/odom") is not None and probe.latest("/apc/actuator_cmd") is not None,
+             timeout=60, what="the probe receiving /odom and the controller's commands")
+    assert probe.call(Trigger, "/sim/reset", Trigger.Request()).success
+    t0 = probe.sim_time()
+    assert probe.call(Trigger, "/apc_node/reset", Trigger.Request()).success
+    return t0
 
 
 def test_forward_command_is_tracked(stack, probe, trained_bundle):
-    _start(stack, probe, trained_bundle, vx=0.5)
-    probe.wait_sim_time(3.6, timeout=180)
-    v = _mean_vx(probe, 3.0, 3.5)
+    t0 = _start(stack, probe, trained_bundle, vx=0.5)
+    probe.wait_sim_time(t0 + 3.6, timeout=180)
+    v = _mean_vx(probe, t0 + 3.0, t0 + 3.5)
     print(f"body velocity over 3.0-3.5 s: {v.round(3).tolist()} (command vx 0.5)")
     assert abs(v[0] - 0.5) < 0.1, f"vx {v[0]:.3f} m/s after 3 s, commanded 0.5"
 
 
 def test_lateral_disturbance_is_estimated(stack, probe, trained_bundle):
-    _start(stack, probe, trained_bundle)
-    probe.wait_sim_time(2.0, timeout=180)
+    t0 = _start(stack, probe, trained_bundle)
+    probe.wait_sim_time(t0 + 2.0, timeout=180)
     o = probe.latest("/odom").pose.pose.orientation
     lateral = quat_wxyz_to_rotmat(np.array([o.w, o.x, o.y, o.z]))[:, 1]  # base_link y in odom
     lateral[2] = 0.0
@@ -86,8 +95,8 @@ def test_lateral_disturbance_is_estimated(stack, probe, trained_bundle):
     "evaluation it identifies 40 % of thruster failures within 1 s (goal: 90 %), and it misses this one "
     "(FR at 0.5 m/s forward); the assertion stays as the issue states it"))
 def test_thruster_failure_is_detected(stack, probe, trained_bundle):
-    _start(stack, probe, trained_bundle, vx=0.5)
-    probe.wait_sim_time(2.0, timeout=180)
+    t0 = _start(stack, probe, trained_bundle, vx=0.5)
+    probe.wait_sim_time(t0 + 2.0, timeout=180)
     index = 1  # FR
     resp = probe.call(InjectFault, "/sim/inject_fault", InjectFault.Request(thruster_index=index, health=0.0))
     assert resp.success, resp.message
