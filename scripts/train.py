@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import platform
 import subprocess
 import sys
@@ -42,7 +43,7 @@ def git_commit() -> str:
 
 def machine() -> dict:
     return {"platform": platform.platform(), "processor": platform.processor() or platform.machine(),
-            "cpus": __import__("os").cpu_count(), "torch": torch.__version__, "torch_threads": torch.get_num_threads()}
+            "cpus": os.cpu_count(), "torch": torch.__version__, "torch_threads": torch.get_num_threads()}
 
 
 def main() -> int:
@@ -75,7 +76,7 @@ def main() -> int:
         torch.set_num_threads(args.threads)
     run_dir = args.runs / cfg.name
     teacher_dir = args.runs / cfg.teacher_from if cfg.teacher_from else run_dir
-    export_dir = args.export or (REPO / "policies" / (cfg.name + ("" if not args.smoke else "")))
+    export_dir = args.export or REPO / "policies" / cfg.name
     resume = not args.no_resume
     record: dict = {"config": cfg.to_dict(), "seed": cfg.seed, "machine": machine(), "git_commit": git_commit(),
                     "started_utc": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime())}

@@ -54,8 +54,8 @@ from std_srvs.srv import Trigger
 
 from apc_sim import robot_spec as spec
 from apc_sim import ros_conversions as conv
-from apc_sim.node_runtime import (COMMAND_QOS, descriptor as _descriptor, ignore_signals, install_signal_handlers,
-                                  make_executor, running)
+from apc_sim.node_runtime import (COMMAND_QOS, declare_executor_parameter, descriptor as _descriptor,
+                                  ignore_signals, install_signal_handlers, make_executor, running)
 from apc_sim.env_config import CommandRanges
 from apc_sim.observation import build_observation
 
@@ -101,9 +101,7 @@ class ApcNode(Node):
                                                          "or 'base_link'"))
         p("torch_threads", 1, _descriptor("torch intra-op threads (1 is fastest for a batch of one)",
                                           read_only=True))
-        p("executor", "events", _descriptor("rclpy executor: 'events' (rclpy.experimental.EventsExecutor, "
-                                            "lower overhead) or 'single' (SingleThreadedExecutor)",
-                                            read_only=True))
+        declare_executor_parameter(self)
         g = self.get_parameter
         # Parameters read every step, cached (kept current by _on_set_parameters).
         self._p = {name: g(name).value for name in ("sync_sensors", "cmd_vel_timeout_s", "sensor_timeout_s",

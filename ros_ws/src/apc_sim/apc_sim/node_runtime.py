@@ -40,6 +40,13 @@ def running() -> bool:
     return not STOP.is_set() and rclpy.ok()
 
 
+def declare_executor_parameter(node: Node) -> None:
+    """The read-only ``executor`` parameter that :func:`make_executor` reads."""
+    node.declare_parameter("executor", "events", descriptor(
+        "rclpy executor: 'events' (rclpy.experimental.EventsExecutor, lower overhead) or 'single' "
+        "(SingleThreadedExecutor)", read_only=True))
+
+
 def make_executor(node: Node):
     """The executor named by the node's ``executor`` parameter."""
     kind = node.get_parameter("executor").value

@@ -63,8 +63,8 @@ from std_srvs.srv import Trigger
 
 from apc_sim import robot_spec as spec
 from apc_sim import ros_conversions as conv
-from apc_sim.node_runtime import (COMMAND_QOS, descriptor as _descriptor, ignore_signals, install_signal_handlers,
-                                  make_executor, running)
+from apc_sim.node_runtime import (COMMAND_QOS, declare_executor_parameter, descriptor as _descriptor,
+                                  ignore_signals, install_signal_handlers, make_executor, running)
 from apc_sim import world_processes as world
 from apc_sim.sim_setup import default_scenario, load_scenario, make_sim_env, make_sim_env_config, reset_sim_env
 
@@ -118,9 +118,7 @@ class SimNode(Node):
         p("water_enabled", True, _descriptor("water (fluid forces, buoyancy); false = land with a floor",
                                              read_only=True))
         p("publish_ground_truth", True, _descriptor("publish /sim/ground_truth"))
-        p("executor", "events", _descriptor("rclpy executor: 'events' (rclpy.experimental.EventsExecutor, "
-                                            "lower overhead) or 'single' (SingleThreadedExecutor)",
-                                            read_only=True))
+        declare_executor_parameter(self)
         g = self.get_parameter
         # Parameters read every tick, cached (kept current by _on_set_parameters).
         self._p = {name: g(name).value for name in ("real_time_factor", "lockstep_timeout_s", "watchdog_timeout_s",

@@ -70,8 +70,13 @@ class StageResult:
     last_log: dict
 
 
+def _fresh_progress() -> dict:
+    return {"iterations": 0, "env_steps": 0, "wall_time_s": 0.0}
+
+
 def _read_progress(path: Path) -> dict:
-    return json.loads(path.read_text()) if path.exists() else {"iterations": 0, "env_steps": 0, "wall_time_s": 0.0}
+    """Iterations, env steps and wall time so far (zeros if no progress was written yet)."""
+    return json.loads(path.read_text()) if path.exists() else _fresh_progress()
 
 
 def train_stage1(cfg: TrainConfig, out_dir: Path, resume: bool = True, nthread: int | None = None,
@@ -87,9 +92,10 @@ def train_stage1(cfg: TrainConfig, out_dir: Path, resume: bool = True, nthread: 
     log_file = open(stage_dir / "rsl_rl_console.log", "a")
     with contextlib.redirect_stdout(log_file):  # rsl-rl prints every iteration; keep the console for tqdm
         runner = APCRunner(env, runner_cfg, log_dir=str(stage_dir), device="cpu")
-    progress = _read_progress(progress_file) if resume and checkpoint.exists() else _read_progress(Path("/nonexistent"))
+    progress = _fresh_progress()
     if resume and checkpoint.exists():
         runner.load_checkpoint(checkpoint)
+        progress = _read_progress(progress_file)
     steps_per_iteration = runner_cfg["num_steps_per_env"] * cfg.stage1.num_envs
     budget_s = cfg.stage1.wall_time_min * 60.0
     bar = tqdm(total=cfg.stage1.max_iterations, initial=progress["iterations"], desc=f"{cfg.name} stage 1",
@@ -208,7 +214,7 @@ def train_stage2(cfg: TrainConfig, teacher_checkpoint: Path, out_dir: Path, resu
     obs = env.get_observations()
     actor = load_frozen_actor(cfg, teacher_checkpoint, obs)
     trainer = StudentTrainer(actor, cfg.latent_dim, s2, s2.num_envs)
-    progress = {"iterations": 0, "env_steps": 0, "wall_time_s": 0.0}
+    progress = _fresh_progress()
     if resume and checkpoint.exists():
         trainer.load_state_dict(safe_load(checkpoint))
         progress = _read_progress(progress_file)
