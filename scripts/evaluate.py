@@ -71,6 +71,14 @@ def main() -> int:
                    if "disturbance_mae_n" in r else "-")
             lines.append(f"| {name} | {level} | {_fmt(r['tracking'])} | {_fmt(r['total_reward_per_step'])} | "
                          f"{_fmt(r['velocity_rmse_steady_mps'])} | {mae} | {r['terminated_episodes']} |")
+    lines += ["", "Which commands are followed (steady samples): per body axis the gain of achieved over commanded "
+              "velocity (least squares through 0; 1 = followed, 0 = ignored) and the RMSE [m/s].", "",
+              "| policy | F [N] | gain x | gain y | gain z | RMSE x | RMSE y | RMSE z |", "|---|---|---|---|---|---|---|---|"]
+    for name, result in results.items():
+        for level, r in result["tracking"].items():
+            axes = r["steady_per_axis"]
+            lines.append(f"| {name} | {level} | " + " | ".join(f"{g:.2f}" for g in axes["gain"]) + " | "
+                         + " | ".join(f"{e:.3f}" for e in axes["rmse_mps"]) + " |")
     lines += ["", "Thruster-fault detection (one thruster fails per episode at a random time in 5-15 s, "
               "F = 50 N): identified = the failed thruster's estimate < 0.5 and all others > 0.5 within 1 s.", "",
               "| policy | failures | identified | median delay [s] | false-alarm rate | tracking with fault |",

@@ -59,6 +59,8 @@ def main() -> int:
     parser.add_argument("--stage2-minutes", type=float, default=None)
     parser.add_argument("--stage2-fault-probability", type=float, default=None,
                         help="thruster-fault probability per 4 s while the student learns (default 0.08)")
+    parser.add_argument("--stage2-replay", type=int, default=None,
+                        help="student batches drawn from the last N iterations' samples (default: config)")
     parser.add_argument("--seed", type=int, default=None)
     parser.add_argument("--quiet", action="store_true", help="no progress bar")
     args = parser.parse_args()
@@ -72,6 +74,8 @@ def main() -> int:
         cfg.stage2.wall_time_min = args.stage2_minutes
     if args.stage2_fault_probability is not None and cfg.stage2 is not None:
         cfg.stage2.env_overrides = {**cfg.stage2.env_overrides, "fault_probability": args.stage2_fault_probability}
+    if args.stage2_replay is not None and cfg.stage2 is not None:
+        cfg.stage2.replay_iterations = args.stage2_replay
     if args.threads:
         torch.set_num_threads(args.threads)
     run_dir = args.runs / cfg.name

@@ -41,6 +41,22 @@ def test_history_window_is_oldest_first_and_restarts_on_reset():
     assert window[:, :, 0].tolist() == [[1, 2, 3], [30, 30, 30]]
 
 
+def test_student_aggregation_buffer_keeps_the_last_n_batches():
+    """Stage 2's DAgger-style buffer: the last ``replay_iterations`` batches, oldest dropped first."""
+    from apc_controller.learning.config import Stage2Config
+    from apc_controller.learning.runners import StudentTrainer
+
+    trainer = StudentTrainer.__new__(StudentTrainer)  # the buffer needs no networks
+    trainer.cfg, trainer.replay = Stage2Config(replay_iterations=2), []
+    batches = [tuple(torch.full((3, 1), float(i)) for _ in range(3)) for i in range(3)]
+    for batch in batches:
+        merged = trainer.remember(*batch)
+    assert len(trainer.replay) == 2
+    assert merged[0][:, 0].tolist() == [1, 1, 1, 2, 2, 2]
+    trainer.cfg.replay_iterations = 1
+    assert trainer.remember(*batches[0])[1][:, 0].tolist() == [0, 0, 0]
+
+
 def test_normalised_tracking_is_one_when_perfect_and_floor_when_far():
     assert metrics.normalised_tracking(np.array(3.0), np.array(1.0)) == pytest.approx(1.0)
     assert metrics.normalised_tracking(np.array(0.0), np.array(0.0)) == 0.0
@@ -59,6 +75,17 @@ def test_velocity_rmse_and_steady_state_mask_on_a_hand_made_trajectory():
     rmse = metrics.velocity_rmse(velocity[:, 0], commands[:, 0, :3], mask[:, 0])
     # masked x errors: 0.1, -0.1, 0.2, -0.2; y, z errors 0 -> mean sq = (0.01 + 0.01 + 0.04 + 0.04) / 12
     assert rmse == pytest.approx(math.sqrt(0.10 / 12))
+
+
+def test_command_following_gain_and_rmse_per_axis():
+    commanded = np.array([[0.5, 0.4, -0.2], [-0.5, -0.4, 0.2], [1.0, 0.2, 0.0]])
+    achieved = commanded * np.array([1.0, 0.0, 0.5])  # x followed, y ignored, z at half
+    result = metrics.command_following(achieved, commanded)
+    np.testing.assert_allclose(result["gain"][:2], [1.0, 0.0])
+    assert result["gain"][2] == pytest.approx(0.5)
+    assert result["rmse_mps"][1] == pytest.approx(math.sqrt((0.16 + 0.16 + 0.04) / 3))
+    masked = metrics.command_following(achieved, commanded, mask=np.array([True, False, False]))
+    assert masked["rmse_mps"][2] == pytest.approx(0.1)
 
 
 def test_disturbance_mae():

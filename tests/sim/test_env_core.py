@@ -53,7 +53,7 @@ def test_reward_terms_equal_hand_computed_values():
     r_vel = math.exp(-0.5) + math.exp(-0.08) + 1.0
     r_ang = math.exp(-0.18)
     r_orn = -0.25
-    r_pen = -1e-4 * (1200 + 2500 + 1600) - 0.01 * 0.12
+    r_pen = -1e-4 * 1200 - 1e-4 * (2500 + 1600) - 0.01 * 0.12
     assert r_vel == pytest.approx(2.529647, abs=1e-6) and r_pen == pytest.approx(-0.5312)
     total = 2 * r_vel + 2 * r_ang + 0.5 * r_orn + r_pen
     assert total == pytest.approx(6.073634, abs=1e-6)
@@ -82,14 +82,14 @@ def test_env_reward_uses_true_state_thrust_and_target_change(make_env):
     np.testing.assert_allclose(terms["r_ang"], np.exp(-2 * (t.base_ang_vel_radps[:, 2] - 0.2) ** 2), rtol=1e-12)
     produced = env._thrust_ctrl[:, -1]
     assert produced[1, 0] > 0 and np.all(produced[0] == 0)
-    penalty = -1e-4 * ((t.joint_torque_nm ** 2).sum(-1) + (produced ** 2).sum(-1)) - 0.01 * 12 * 0.1 ** 2
+    penalty = -1e-4 * (t.joint_torque_nm ** 2).sum(-1) - 1e-4 * (produced ** 2).sum(-1) - 0.01 * 12 * 0.1 ** 2
     np.testing.assert_allclose(terms["r_penalty"], penalty, rtol=1e-9)
     np.testing.assert_allclose(r_total, 2 * terms["r_vel"] + 2 * terms["r_ang"] + 0.5 * terms["r_orn"]
                                + terms["r_penalty"], rtol=1e-12)
     # the second step with the same targets has no target-change penalty
     _, _, _, _, info = env.step(action)
     t = env.true_readings()
-    penalty = -1e-4 * ((t.joint_torque_nm ** 2).sum(-1) + (env._thrust_ctrl[:, -1] ** 2).sum(-1))
+    penalty = (-1e-4 * (t.joint_torque_nm ** 2).sum(-1) - 1e-4 * (env._thrust_ctrl[:, -1] ** 2).sum(-1))
     np.testing.assert_allclose(info["reward_terms"]["r_penalty"], penalty, rtol=1e-9)
 
 

@@ -47,15 +47,34 @@ def test_failed_thruster_gives_no_force_but_nominal_feedback():
 
 
 # --------------------------------------------------------------------------------------------
-# Direction: the thrust axis is the thruster site's x axis, carried by the hip joints
-@pytest.mark.parametrize("hip, thigh, expected", [
-    (0.0, 0.0, (1.0, 0.0, 0.0)),  # nominal: the trunk's +x
-    (0.3, 0.0, (1.0, 0.0, 0.0)),  # abduction axis = thrust axis at nominal flexion: no change
-    (0.0, 0.8, (math.cos(0.8), 0.0, -math.sin(0.8))),  # (0.697, 0, -0.717)
-    (0.3, 0.8, (math.cos(0.8), math.sin(0.8) * math.sin(0.3), -math.sin(0.8) * math.cos(0.3))),
-    (-0.3, 0.8, (math.cos(0.8), -math.sin(0.8) * math.sin(0.3), -math.sin(0.8) * math.cos(0.3))),
-])
-def test_thrust_axis_follows_hip_joints(hip, thigh, expected):
+# Direction: the thrust axis is the thruster site's x axis, canted outward at the nominal pose and
+# carried by the hip joints
+def expected_axis(k: int, hip: float, thigh: float) -> np.ndarray:
+    """Hand-derived trunk-frame thrust axis of thruster ``k`` for joint offsets from the nominal pose:
+    R_x(hip) R_y(thigh) (cos cant, side sin cant, 0), side = +1 left, -1 right."""
+    side = 1.0 if spec.LEG_NAMES[k] in ("FL", "RL") else -1.0
+    cant = spec.THRUSTER_CANT_OUTWARD_RAD
+    x, y, z = math.cos(cant), side * math.sin(cant), 0.0
+    x, z = x * math.cos(thigh) + z * math.sin(thigh), -x * math.sin(thigh) + z * math.cos(thigh)
+    y, z = y * math.cos(hip) - z * math.sin(hip), y * math.sin(hip) + z * math.cos(hip)
+    return np.array([x, y, z])
+
+
+def test_nominal_thrust_axes_follow_the_cant():
+    """At the nominal pose each axis is the trunk's +x turned outward by the cant (0 = all along +x)."""
+    model = model_builder.build_model()
+    data = mujoco.MjData(model)
+    data.qpos[:] = model_builder.nominal_qpos(model)
+    mujoco.mj_kinematics(model, data)
+    cant = spec.THRUSTER_CANT_OUTWARD_RAD
+    for k, leg in enumerate(spec.LEG_NAMES):
+        side = 1.0 if leg in ("FL", "RL") else -1.0
+        np.testing.assert_allclose(thruster_axis_world(model, data, k),
+                                   (math.cos(cant), side * math.sin(cant), 0.0), atol=1e-6)
+
+
+@pytest.mark.parametrize("hip, thigh", [(0.0, 0.0), (0.3, 0.0), (0.0, 0.8), (0.3, 0.8), (-0.3, 0.8)])
+def test_thrust_axis_follows_hip_joints(hip, thigh):
     """Angles are added to the nominal pose; the trunk is level at yaw 0 (trunk frame = world)."""
     model = model_builder.build_model()
     data = mujoco.MjData(model)
@@ -64,9 +83,9 @@ def test_thrust_axis_follows_hip_joints(hip, thigh, expected):
     data.qpos[8::3] += thigh
     mujoco.mj_kinematics(model, data)
     for k in range(spec.NUM_THRUSTERS):
-        np.testing.assert_allclose(thruster_axis_world(model, data, k), expected, atol=1e-6)
-    if thigh == 0.8 and hip == 0.0:
-        np.testing.assert_allclose(expected, (0.697, 0.0, -0.717), atol=5e-4)
+        np.testing.assert_allclose(thruster_axis_world(model, data, k), expected_axis(k, hip, thigh), atol=1e-6)
+    if thigh == 0.8 and hip == 0.0 and spec.THRUSTER_CANT_OUTWARD_RAD == 0.0:
+        np.testing.assert_allclose(expected_axis(0, hip, thigh), (0.697, 0.0, -0.717), atol=5e-4)
 
 
 def _com_dv_from_one_thruster(make_env, k, hip, thigh, thrust_n, steps=3):
@@ -99,10 +118,8 @@ def test_one_thruster_accelerates_robot_along_its_axis(make_env, k, hip, thigh):
     assert cosine > 0.995, f"COM accelerated along {dv / np.linalg.norm(dv)}, thrust axis {axis}"
     # Newton for the whole robot: momentum change = thrust impulse (drag is still negligible)
     assert np.linalg.norm(dv) == pytest.approx(impulse / mass, rel=0.03)
-    if hip > 0:
-        assert dv[1] > 0.15 * np.linalg.norm(dv)  # abduction turned the thrust toward +y
-    else:
-        assert abs(dv[1]) < 0.05 * np.linalg.norm(dv)
+    expected = expected_axis(k, hip, thigh)
+    assert dv @ expected / np.linalg.norm(dv) > 0.995, f"COM accelerated along {dv / np.linalg.norm(dv)}"
 
 
 def test_reverse_thrust_pushes_backward(make_env):
@@ -132,7 +149,9 @@ def test_full_forward_thrust_reaches_terminal_speed_where_drag_equals_thrust(mak
     data = mjdata(env, 0)
     thrust_world = sum(data.ctrl[model_builder.THRUSTER_ACTUATOR_SLICE][k] * thruster_axis_world(env.model, data, k)
                        for k in range(spec.NUM_THRUSTERS))
-    assert np.linalg.norm(thrust_world) == pytest.approx(4 * 50.0, rel=1e-3)  # rotors fully spun up
+    np.testing.assert_allclose(data.ctrl[model_builder.THRUSTER_ACTUATOR_SLICE], 50.0, rtol=1e-3)  # spun up
+    # any outward cants cancel sideways: net thrust = 4 x 50 N x cos(cant), along the trunk's x
+    assert np.linalg.norm(thrust_world) == pytest.approx(200.0 * math.cos(spec.THRUSTER_CANT_OUTWARD_RAD), rel=0.02)
     fluid_world = data.qfrc_fluid[:3]  # free-joint translational dofs: total world force
     assert thrust_world[0] > 50.0
     assert fluid_world[0] == pytest.approx(-thrust_world[0], rel=0.03)
@@ -140,6 +159,24 @@ def test_full_forward_thrust_reaches_terminal_speed_where_drag_equals_thrust(mak
     assert abs(fluid_world[1] + thrust_world[1]) < 0.03 * horizontal
     # vertical balance includes buoyancy (= weight): fluid z cancels thrust z too
     assert abs(fluid_world[2] + thrust_world[2]) < 0.03 * np.linalg.norm(thrust_world)
+
+
+def test_sideways_swimming_is_reachable_with_flexion_and_abduction_together(make_env):
+    """Full thrust with every hip flexed -0.5 rad and abducted -/+0.5 rad swims sideways at > 0.4 m/s
+    (about 0.5 measured): lateral speed is physically there, though with parallel thrust axes it
+    needs both joints at once (policies/README.md: the trained policies do not find it)."""
+    env = make_env(2, quiet_cfg(termination_angle_rad=3.0))
+    action = np.zeros((2, spec.NUM_ACTIONS))
+    action[:, :4] = 1.0
+    action[:, 5::3] = -1.0  # hip flexion -0.5 rad
+    action[0, 4::3], action[1, 4::3] = -1.0, 1.0  # abduction -0.5 / +0.5 rad
+    lateral = []
+    for step in range(5 * STEPS_PER_S):
+        env.step(action)
+        if step >= 3 * STEPS_PER_S:
+            lateral.append(env.true_readings().base_lin_vel_mps[:, 1].copy())
+    vy = np.mean(lateral, axis=0)
+    assert vy[0] > 0.4 and vy[1] < -0.4, f"sideways speed {vy}"
 
 
 # --------------------------------------------------------------------------------------------

@@ -25,6 +25,15 @@ SENSOR_JOINT_TORQUE_SLICE = slice(0, spec.NUM_JOINTS)
 _LEG_SIGNS = {"FL": (1, 1), "FR": (1, -1), "RL": (-1, 1), "RR": (-1, -1)}
 
 
+def _site_quat(nominal_thigh_rad: float, side: int) -> np.ndarray:
+    """Thruster site orientation in the thigh frame: the outward cant about z, then -nominal_thigh about y."""
+    pitch, cant, quat = np.zeros(4), np.zeros(4), np.zeros(4)
+    mujoco.mju_axisAngle2Quat(pitch, np.array([0.0, 1.0, 0.0]), -nominal_thigh_rad)
+    mujoco.mju_axisAngle2Quat(cant, np.array([0.0, 0.0, 1.0]), side * spec.THRUSTER_CANT_OUTWARD_RAD)
+    mujoco.mju_mulQuat(quat, pitch, cant)
+    return quat
+
+
 def _fmt(values) -> str:
     return " ".join(f"{v:.6g}" for v in values)
 
@@ -33,12 +42,14 @@ def _leg_xml(leg: str) -> str:
     sx, sy = _LEG_SIGNS[leg]
     hip_pos = (sx * spec.HIP_OFFSET_M[0], sy * spec.HIP_OFFSET_M[1], 0.0)
     nominal_thigh = spec.NOMINAL_JOINT_POS_RAD[1]
-    # The thruster's thrust axis (site x) is rotated by -nominal_thigh about y in the thigh frame, so
-    # that at the nominal pose it points along the trunk's +x; it then turns with the hip joints.
-    half = -nominal_thigh / 2
-    site_quat = (math.cos(half), 0.0, math.sin(half), 0.0)
+    # The thruster's thrust axis (site x) is canted outward by THRUSTER_CANT_OUTWARD_RAD about z, then
+    # rotated by -nominal_thigh about y in the thigh frame, so that at the nominal pose it points along
+    # (cos cant, +-sin cant, 0) in the trunk frame; it then turns with the hip joints.
+    site_quat = _site_quat(nominal_thigh, sy)
     site_pos = (0.0, sy * spec.THRUSTER_MOUNT_OUTBOARD_M, -spec.THRUSTER_MOUNT_ALONG_THIGH_M)
-    axis = np.array([math.cos(nominal_thigh), 0.0, math.sin(nominal_thigh)])
+    cant = spec.THRUSTER_CANT_OUTWARD_RAD
+    axis = np.array([math.cos(cant) * math.cos(nominal_thigh), sy * math.sin(cant),
+                     math.cos(cant) * math.sin(nominal_thigh)])
     thr_from = np.array(site_pos) - 0.05 * axis
     thr_to = np.array(site_pos) + 0.05 * axis
     lo, hi = spec.JOINT_LOWER_RAD, spec.JOINT_UPPER_RAD

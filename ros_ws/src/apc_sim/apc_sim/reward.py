@@ -3,9 +3,10 @@
 r_vel     = sum_{x,y,z} exp(-2 (v - v_d)^2)                (6)   body-frame linear velocity
 r_ang     = exp(-2 (w_yaw - w_yaw_d)^2)                     (7)
 r_orn     = -(w_pitch^2 + w_roll^2)                         (8)
-r_penalty = -0.0001 ||tau||^2 - 0.01 ||dq*||^2              (9)
-            tau = the 12 joint torques and the 4 thrusts (the paper takes thruster power as
-            proportional to thrust squared); dq* = change of the joint targets [rad] since the last step
+r_penalty = -0.0001 ||tau||^2 - 0.0001 ||f||^2 - 0.01 ||dq*||^2     (9)
+            tau = the 12 joint torques [N m]; f = the 4 thrusts [N] (the paper takes thruster power as
+            proportional to thrust squared but gives no weight for it); dq* = change of the joint
+            targets [rad] since the last step
 r_total   = 2 r_vel + 2 r_ang + 0.5 r_orn + r_penalty       (10)
 """
 
@@ -15,6 +16,11 @@ import numpy as np
 
 REWARD_WEIGHTS: dict[str, float] = {"r_vel": 2.0, "r_ang": 2.0, "r_orn": 0.5, "r_penalty": 1.0}
 TORQUE_PENALTY: float = 1e-4
+# The paper weighs thruster power (~ thrust^2) without giving a weight; we use the torque weight. At
+# 1e-4 four thrusters at full power cost 1.0 per step, more than the tracking gained by the last
+# 0.2 m/s of a fast command, so policies undershoot fast commands (gain ~0.8); a 10x smaller weight
+# was tried together with canted thrusters (policies/README.md) and did not clearly help.
+THRUST_PENALTY: float = 1e-4
 TARGET_RATE_PENALTY: float = 1e-2
 
 
@@ -32,7 +38,7 @@ def reward_terms(base_lin_vel_mps: np.ndarray, base_ang_vel_radps: np.ndarray, c
     """Each term of eqs. (6)-(9) and the total (10), per environment (arrays of shape (N,))."""
     r_vel, r_ang = tracking_terms(base_lin_vel_mps, base_ang_vel_radps, commands)
     r_orn = -(base_ang_vel_radps[..., 0] ** 2 + base_ang_vel_radps[..., 1] ** 2)
-    r_penalty = (-TORQUE_PENALTY * ((joint_torques_nm ** 2).sum(-1) + (thrusts_n ** 2).sum(-1))
+    r_penalty = (-TORQUE_PENALTY * (joint_torques_nm ** 2).sum(-1) - THRUST_PENALTY * (thrusts_n ** 2).sum(-1)
                  - TARGET_RATE_PENALTY * (joint_target_change_rad ** 2).sum(-1))
     terms = {"r_vel": r_vel, "r_ang": r_ang, "r_orn": r_orn, "r_penalty": r_penalty}
     terms["r_total"] = sum(REWARD_WEIGHTS[name] * value for name, value in terms.items())

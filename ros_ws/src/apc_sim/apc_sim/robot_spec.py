@@ -57,6 +57,13 @@ THRUSTER_MASS_KG: float = 0.344
 # Mount on the thigh, in the thigh body frame: a little below the hip and outboard of the thigh.
 THRUSTER_MOUNT_ALONG_THIGH_M: float = 0.10
 THRUSTER_MOUNT_OUTBOARD_M: float = 0.07
+# Outward cant of each thrust axis in the trunk's horizontal plane at the nominal pose (left
+# thrusters to the left, right ones to the right), as on vectored ROVs. 0 = all four axes parallel
+# to the trunk's x, which is what the shipped policies were trained on: then sideways thrust needs
+# a hip flexion AND an abduction together (a saddle; the shipped policies ignore the vy command).
+# A 30 deg cant was tried (policies/README.md): vy became controllable, the overall scores did not
+# clearly improve within the 60 min budget. Changing it invalidates every trained policy.
+THRUSTER_CANT_OUTWARD_RAD: float = 0.0
 
 # ----------------------------------------------------------------------------------------------
 # Geometry and masses (B1 class; total about 50 kg, about 1.1 m long with the legs).

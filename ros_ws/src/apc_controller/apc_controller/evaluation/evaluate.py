@@ -85,6 +85,7 @@ def evaluate_tracking(bundle: PolicyBundle, disturbance_n: float, episodes: int 
         "tracking": metrics.mean_ci95(per_episode_tracking),
         "total_reward_per_step": metrics.mean_ci95((rec["r_total"] * alive).mean(0)),
         "velocity_rmse_steady_mps": metrics.mean_ci95(per_episode_rmse[np.isfinite(per_episode_rmse)]),
+        "steady_per_axis": metrics.command_following(rec["lin_vel"], rec["commands"][..., :3], steady),
         "per_episode_tracking": per_episode_tracking.tolist(),
         "per_episode_rmse": per_episode_rmse.tolist(),
     }

@@ -49,6 +49,23 @@ def velocity_rmse(lin_vel_mps: np.ndarray, commanded_mps: np.ndarray, mask: np.n
     return float(np.sqrt(error_sq.mean())) if error_sq.size else math.nan
 
 
+def command_following(lin_vel_mps: np.ndarray, commanded_mps: np.ndarray,
+                      mask: np.ndarray | None = None) -> dict[str, list[float]]:
+    """Per body axis x, y, z over masked samples: ``gain`` = least-squares slope of achieved over
+    commanded velocity through the origin (1 follows the command, 0 ignores it) and ``rmse_mps``.
+    A diagnostic: a low gain on one axis shows a command the policy never learned to follow."""
+    achieved, commanded = np.asarray(lin_vel_mps, float), np.asarray(commanded_mps, float)
+    if mask is not None:
+        achieved, commanded = achieved[np.asarray(mask, bool)], commanded[np.asarray(mask, bool)]
+    achieved, commanded = achieved.reshape(-1, 3), commanded.reshape(-1, 3)
+    if not achieved.size:
+        return {"gain": [math.nan] * 3, "rmse_mps": [math.nan] * 3}
+    power = (commanded ** 2).sum(0)
+    gain = np.where(power > 0, (achieved * commanded).sum(0) / np.where(power > 0, power, 1.0), math.nan)
+    rmse = np.sqrt(((achieved - commanded) ** 2).mean(0))
+    return {"gain": gain.tolist(), "rmse_mps": rmse.tolist()}
+
+
 def disturbance_mae(estimate_n: np.ndarray, true_n: np.ndarray, mask: np.ndarray | None = None) -> float:
     """Mean absolute error per axis of the disturbance-force estimate [N] (the paper's Err)."""
     error = np.abs(np.asarray(estimate_n) - np.asarray(true_n))

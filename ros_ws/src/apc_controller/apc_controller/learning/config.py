@@ -37,6 +37,9 @@ class Stage2Config:
     beta: float = 0.2
     gamma: float = 0.2
     reconstruction: bool = True  # False: "w/o Re" (student on the latent loss alone)
+    # DAgger-style aggregation: mini-batches are drawn from the samples of the last this-many
+    # iterations (1 = only the batch just collected). Same number of gradient steps either way.
+    replay_iterations: int = 1
     # More faults while the student learns to see them (evaluation keeps the paper's 1 %).
     env_overrides: dict = field(default_factory=lambda: {"fault_probability": 0.08})
 

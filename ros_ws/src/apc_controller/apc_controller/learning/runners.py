@@ -144,6 +144,15 @@ class StudentTrainer:
         self.student_optimizer = torch.optim.Adam(self.student.parameters(), lr=cfg.learning_rate)
         self.predictor_optimizer = torch.optim.Adam(self.predictor.parameters(), lr=cfg.learning_rate)
         self.history = ObservationHistory(num_envs)
+        self.replay: list[tuple[torch.Tensor, torch.Tensor, torch.Tensor]] = []  # recent batches
+
+    def remember(self, histories: torch.Tensor, privileged: torch.Tensor, latents: torch.Tensor):
+        """Add a collected batch to the aggregation buffer (keeps the last ``replay_iterations``);
+        returns the whole buffer as one batch."""
+        self.replay = (self.replay + [(histories, privileged, latents)])[-max(1, self.cfg.replay_iterations):]
+        if len(self.replay) == 1:
+            return self.replay[0]
+        return tuple(torch.cat(parts) for parts in zip(*self.replay))
 
     @torch.no_grad()
     def collect(self, env: AmphibiousVecEnv, steps: int, obs: TensorDict, dones: torch.Tensor):
@@ -160,13 +169,16 @@ class StudentTrainer:
         self.actor.latent_override = None
         return torch.cat(histories), torch.cat(privileged), torch.cat(latents), obs, dones
 
-    def update(self, histories: torch.Tensor, privileged: torch.Tensor, latents: torch.Tensor) -> dict:
-        """Epochs of mini-batch steps on eqs. (4) and (5). Returns mean losses."""
+    def update(self, histories: torch.Tensor, privileged: torch.Tensor, latents: torch.Tensor,
+               batch_size: int | None = None) -> dict:
+        """``epochs`` x ``mini_batches`` steps on eqs. (4) and (5), each on ``batch_size`` / ``mini_batches``
+        random samples (default: all samples given, once per epoch). Returns mean losses."""
         totals = {"loss_pre": 0.0, "loss_stu": 0.0, "latent_l1": 0.0, "force_mae_n": 0.0}
         count = 0
         n = histories.shape[0]
+        batch_size = min(n, batch_size or n)
         for _ in range(self.cfg.epochs):
-            for index in torch.randperm(n).chunk(self.cfg.mini_batches):
+            for index in torch.randperm(n)[:batch_size].chunk(self.cfg.mini_batches):
                 z, p = latents[index], privileged[index]
                 z_student = self.student(histories[index])
                 # Student step, eq. (5): the predictor is used but not stepped here.
@@ -226,7 +238,7 @@ def train_stage2(cfg: TrainConfig, teacher_checkpoint: Path, out_dir: Path, resu
         while progress["iterations"] < s2.max_iterations and progress["wall_time_s"] < s2.wall_time_min * 60:
             start = time.monotonic()
             histories, privileged, latents, obs, dones = trainer.collect(env, s2.steps_per_iteration, obs, dones)
-            losses = trainer.update(histories, privileged, latents)
+            losses = trainer.update(*trainer.remember(histories, privileged, latents), batch_size=histories.shape[0])
             progress["iterations"] += 1
             progress["env_steps"] += s2.steps_per_iteration * s2.num_envs
             progress["wall_time_s"] += time.monotonic() - start
