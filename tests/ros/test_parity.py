@@ -69,7 +69,12 @@ def test_lockstep_nodes_match_the_direct_env(stack, probe, bundle_path):
             v = m.twist.twist.linear
             by_tick[k] = (v.x, v.y, v.z)
     ticks = np.array(sorted(by_tick))
-    assert len(ticks) >= 0.95 * steps, f"the probe saw only {len(ticks)} of {steps} ticks"
+    # The probe's subscription can match the simulator a second or two after the lockstep has started
+    # (DDS discovery on a loaded machine: ticks 0-84 were missed once); compare from its first tick on,
+    # which must come well before the command switch at 4 s.
+    switch_tick = int(round(SCHEDULE[1][0] / TICK))
+    assert ticks.size and ticks[0] < 0.75 * switch_tick, f"the probe's first tick is {ticks[:1]}"
+    assert len(ticks) >= 0.95 * (steps - ticks[0]), f"the probe saw only {len(ticks)} of ticks {ticks[0]}-{steps - 1}"
     ros_vel = np.array([by_tick[k] for k in ticks])
 
     direct = direct_rollout(bundle_path, SCHEDULE, SECONDS, seed=SEED, noise_enabled=NOISE)
