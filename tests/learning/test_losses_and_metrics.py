@@ -47,12 +47,15 @@ def test_student_aggregation_buffer_keeps_the_last_n_batches():
     from apc_controller.learning.runners import StudentTrainer
 
     trainer = StudentTrainer.__new__(StudentTrainer)  # the buffer needs no networks
-    trainer.cfg, trainer.replay = Stage2Config(replay_iterations=2), []
+    trainer.cfg, trainer.replay = Stage2Config(replay_iterations=2), None
+    trainer._replay_filled = trainer._replay_next = 0
     batches = [tuple(torch.full((3, 1), float(i)) for _ in range(3)) for i in range(3)]
-    for batch in batches:
+    assert trainer.remember(*batches[0])[0][:, 0].tolist() == [0, 0, 0]  # one batch so far
+    for batch in batches[1:]:
         merged = trainer.remember(*batch)
-    assert len(trainer.replay) == 2
-    assert merged[0][:, 0].tolist() == [1, 1, 1, 2, 2, 2]
+    assert len(merged[0]) == 6  # two batches kept
+    assert sorted(merged[0][:, 0].tolist()) == [1, 1, 1, 2, 2, 2]  # batch 0 dropped (order: slots)
+    assert all(sorted(part[:, 0].tolist()) == [1, 1, 1, 2, 2, 2] for part in merged)
     trainer.cfg.replay_iterations = 1
     assert trainer.remember(*batches[0])[1][:, 0].tolist() == [0, 0, 0]
 

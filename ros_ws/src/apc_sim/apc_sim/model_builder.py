@@ -7,8 +7,6 @@ run time by :mod:`apc_sim.water`, so land and water use the same model.
 
 from __future__ import annotations
 
-import math
-
 import mujoco
 import numpy as np
 
@@ -47,9 +45,8 @@ def _leg_xml(leg: str) -> str:
     # (cos cant, +-sin cant, 0) in the trunk frame; it then turns with the hip joints.
     site_quat = _site_quat(nominal_thigh, sy)
     site_pos = (0.0, sy * spec.THRUSTER_MOUNT_OUTBOARD_M, -spec.THRUSTER_MOUNT_ALONG_THIGH_M)
-    cant = spec.THRUSTER_CANT_OUTWARD_RAD
-    axis = np.array([math.cos(cant) * math.cos(nominal_thigh), sy * math.sin(cant),
-                     math.cos(cant) * math.sin(nominal_thigh)])
+    axis = np.zeros(3)  # the thrust axis in the thigh frame, for the thruster's capsule
+    mujoco.mju_rotVecQuat(axis, np.array([1.0, 0.0, 0.0]), site_quat)
     thr_from = np.array(site_pos) - 0.05 * axis
     thr_to = np.array(site_pos) + 0.05 * axis
     lo, hi = spec.JOINT_LOWER_RAD, spec.JOINT_UPPER_RAD

@@ -25,8 +25,7 @@ NANOSECONDS_PER_TICK: int = int(round(spec.POLICY_DT_S * 1e9))  # 20 000 000
 # Time
 def tick_to_time(tick: int) -> Time:
     """Simulation time of tick ``tick`` (tick * POLICY_DT_S) as a builtin_interfaces/Time, exactly."""
-    ns = int(tick) * NANOSECONDS_PER_TICK
-    return Time(sec=ns // 1_000_000_000, nanosec=ns % 1_000_000_000)
+    return ns_to_time(int(tick) * NANOSECONDS_PER_TICK)
 
 
 def time_to_ns(stamp: Time) -> int:

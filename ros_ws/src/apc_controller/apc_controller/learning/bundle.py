@@ -146,10 +146,7 @@ class BundleController:
 
     def reset(self, env_mask: np.ndarray | None = None) -> None:
         """Forget the history (all envs, or those in ``env_mask`` at their next step)."""
-        if env_mask is None:
-            self.history.reset()
-        else:
-            self.history._started[torch.from_numpy(np.asarray(env_mask, bool))] = False
+        self.history.reset(None if env_mask is None else torch.from_numpy(np.asarray(env_mask, bool)))
 
     @torch.no_grad()
     def step(self, obs: np.ndarray) -> PolicyOutput:

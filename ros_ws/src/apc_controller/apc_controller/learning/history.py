@@ -28,6 +28,9 @@ class ObservationHistory:
         self._started[:] = True
         return self.buffer
 
-    def reset(self) -> None:
-        """Forget everything: the next push fills the window."""
-        self._started[:] = False
+    def reset(self, env_mask: torch.Tensor | None = None) -> None:
+        """Forget the windows of all envs (or of those in ``env_mask``): their next push fills them."""
+        if env_mask is None:
+            self._started[:] = False
+        else:
+            self._started[env_mask] = False

@@ -144,15 +144,27 @@ class StudentTrainer:
         self.student_optimizer = torch.optim.Adam(self.student.parameters(), lr=cfg.learning_rate)
         self.predictor_optimizer = torch.optim.Adam(self.predictor.parameters(), lr=cfg.learning_rate)
         self.history = ObservationHistory(num_envs)
-        self.replay: list[tuple[torch.Tensor, torch.Tensor, torch.Tensor]] = []  # recent batches
+        # Aggregation buffer: a ring of ``replay_iterations`` batch slots, allocated at the first batch
+        # and written in place (no per-iteration copy of the whole buffer).
+        self.replay: tuple[torch.Tensor, ...] | None = None
+        self._replay_filled = self._replay_next = 0
 
     def remember(self, histories: torch.Tensor, privileged: torch.Tensor, latents: torch.Tensor):
-        """Add a collected batch to the aggregation buffer (keeps the last ``replay_iterations``);
-        returns the whole buffer as one batch."""
-        self.replay = (self.replay + [(histories, privileged, latents)])[-max(1, self.cfg.replay_iterations):]
-        if len(self.replay) == 1:
-            return self.replay[0]
-        return tuple(torch.cat(parts) for parts in zip(*self.replay))
+        """Add a collected batch to the aggregation buffer (keeps the last ``replay_iterations``
+        batches, the oldest overwritten first); returns the filled part (views, in slot order)."""
+        slots = max(1, self.cfg.replay_iterations)
+        if slots == 1:
+            return histories, privileged, latents
+        batch = (histories, privileged, latents)
+        size = histories.shape[0]
+        if self.replay is None:
+            self.replay = tuple(torch.empty((slots * size,) + t.shape[1:], dtype=t.dtype) for t in batch)
+        start = self._replay_next * size
+        for store, t in zip(self.replay, batch):
+            store[start:start + size] = t
+        self._replay_next = (self._replay_next + 1) % slots
+        self._replay_filled = min(self._replay_filled + 1, slots)
+        return tuple(store[: self._replay_filled * size] for store in self.replay)
 
     @torch.no_grad()
     def collect(self, env: AmphibiousVecEnv, steps: int, obs: TensorDict, dones: torch.Tensor):
