@@ -20,10 +20,10 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from apc_controller.learning.config import KNOWN_CONFIGS, make_config
+from apc_controller.learning.config import KNOWN_CONFIGS, make_config, make_env_config
 from apc_controller.learning.history import ObservationHistory
 from apc_controller.learning.models import Predictor, StudentEncoder
-from apc_controller.learning.runners import load_frozen_actor, make_env_config, safe_load
+from apc_controller.learning.runners import load_frozen_actor, safe_load
 from apc_sim.observation import split_privileged
 from apc_sim.vec_env import AmphibiousVecEnv
 

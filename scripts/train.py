@@ -24,9 +24,8 @@ from pathlib import Path
 import torch
 
 from apc_controller.learning.bundle import export_bundle
-from apc_controller.learning.config import KNOWN_CONFIGS, make_config
-from apc_controller.learning.runners import (load_frozen_actor, make_env_config, safe_load, train_stage1,
-                                             train_stage2)
+from apc_controller.learning.config import KNOWN_CONFIGS, apply_override, make_config, make_env_config
+from apc_controller.learning.runners import load_frozen_actor, safe_load, train_stage1, train_stage2
 from apc_controller.learning.models import Predictor, StudentEncoder
 from apc_sim.vec_env import AmphibiousVecEnv
 
@@ -58,9 +57,13 @@ def main() -> int:
     parser.add_argument("--stage1-minutes", type=float, default=None)
     parser.add_argument("--stage2-minutes", type=float, default=None)
     parser.add_argument("--stage2-fault-probability", type=float, default=None,
-                        help="thruster-fault probability per 4 s while the student learns (default 0.08)")
+                        help="thruster-fault probability per 4 s while the student learns (default: config, 0.15)")
     parser.add_argument("--stage2-replay", type=int, default=None,
                         help="student batches drawn from the last N iterations' samples (default: config)")
+    parser.add_argument("--set", action="append", default=[], metavar="STAGE.FIELD=VALUE",
+                        help="override a config field, e.g. stage2.mini_batches=12 or "
+                             "stage2.env.fault_onset=any_step (env.* goes to the stage's EnvConfig overrides; "
+                             "VALUE is read as JSON, else as a string); repeatable")
     parser.add_argument("--seed", type=int, default=None)
     parser.add_argument("--quiet", action="store_true", help="no progress bar")
     args = parser.parse_args()
@@ -76,6 +79,11 @@ def main() -> int:
         cfg.stage2.env_overrides = {**cfg.stage2.env_overrides, "fault_probability": args.stage2_fault_probability}
     if args.stage2_replay is not None and cfg.stage2 is not None:
         cfg.stage2.replay_iterations = args.stage2_replay
+    for assignment in args.set:
+        try:
+            apply_override(cfg, assignment)
+        except ValueError as error:
+            parser.error(str(error))
     if args.threads:
         torch.set_num_threads(args.threads)
     run_dir = args.runs / cfg.name

@@ -122,3 +122,24 @@ def test_mean_ci95():
     mean, half = metrics.mean_ci95(np.array([1.0, 2.0, 3.0, 4.0] * 10))
     assert mean == pytest.approx(2.5)
     assert half == pytest.approx(1.96 * np.std([1.0, 2.0, 3.0, 4.0] * 10, ddof=1) / math.sqrt(40))
+
+
+def test_config_overrides_set_fields_and_refuse_unknown_names():
+    from apc_controller.learning.config import apply_override, make_config
+
+    cfg = make_config("apc32")
+    apply_override(cfg, "stage2.mini_batches=6")
+    apply_override(cfg, "stage2.env.fault_onset=period")
+    apply_override(cfg, "stage1.env.disturbance_max_n=80")
+    assert cfg.stage2.mini_batches == 6
+    assert cfg.stage2.env_overrides["fault_onset"] == "period"
+    assert cfg.stage1.env_overrides == {"disturbance_max_n": 80}
+    default = make_config("apc32").stage2.env_overrides
+    assert cfg.stage2.env_overrides["fault_probability"] == default["fault_probability"]  # the others stay
+    for bad, message in [("stage2.minibatches=6", "no field"), ("stage2.env.fault_onst=period", "fault_onst"),
+                         ("stage2.env.fault_onset=sometimes", "fault_onset"), ("stage3.epochs=2", "override must"),
+                         ("stage2.epochs", "override must")]:
+        with pytest.raises(ValueError, match=message):
+            apply_override(cfg, bad)
+    with pytest.raises(ValueError, match="has no stage2"):
+        apply_override(make_config("ppo"), "stage2.epochs=3")

@@ -135,3 +135,36 @@ def test_no_random_processes_with_empty_scenario(make_env):
     assert np.all(env.disturbance_force_world_n == 0.0)
     assert np.all(env.thrusters.health == 1.0)
     assert np.all(env.commands == 0.0)
+
+
+def test_any_step_fault_onset_keeps_the_rate_and_leaves_the_disturbance_clock(make_env):
+    """fault_onset="any_step": faults begin on any policy step with hazard p / 200 (same mean rate per
+    4 s period), most of them off the period boundary, while the disturbance still changes only there."""
+    p = 0.5
+    cfg = quiet_cfg(fault_probability=p, fault_onset="any_step", termination_angle_rad=3.0)
+    n = 64
+    env = make_env(n, cfg, seed=9, scenario=None)
+    health = env.thrusters.health.copy()
+    force = env.disturbance_force_world_n.copy()
+    trials = onsets = off_period_onsets = 0
+    for _ in range(150):
+        env.step(zeros_action(env))
+        reset = env.episode_step == 0
+        boundary = env.episode_step % cfg.world_period_steps == 0
+        changed = np.any(env.disturbance_force_world_n != force, axis=1)
+        assert not np.any(changed & ~boundary), "the disturbance left its 4 s clock"
+        healthy_before = np.where(reset[:, None], True, health == 1.0)
+        new_faults = healthy_before & (env.thrusters.health == 0.0)
+        trials += int(healthy_before.sum())
+        onsets += int(new_faults.sum())
+        off_period_onsets += int(new_faults[~boundary].sum())
+        health, force = env.thrusters.health.copy(), env.disturbance_force_world_n.copy()
+    hazard = p / cfg.world_period_steps
+    mean, sd = hazard * trials, math.sqrt(trials * hazard * (1 - hazard))
+    assert abs(onsets - mean) < 4 * sd, f"{onsets} onsets in {trials} thruster-steps, expected {mean:.0f}"
+    assert off_period_onsets > 0.9 * onsets
+
+
+def test_unknown_fault_onset_is_refused():
+    with pytest.raises(ValueError, match="fault_onset"):
+        quiet_cfg(fault_onset="sometimes").validate()

@@ -239,9 +239,11 @@ class BatchedAmphibiousEnv:
                 force, point = world.sample_disturbances(self.rng, cfg, free.size)
                 self.disturbance_force_world_n[free] = force
                 self.disturbance_point_body_m[free] = point
-            if scripted is None or scripted.random_faults:
-                failing = world.sample_faults(self.rng, cfg, period.size)
-                self.thrusters.health[period] = np.where(failing, cfg.failed_health, self.thrusters.health[period])
+        if scripted is None or scripted.random_faults:
+            due = ids if cfg.fault_onset == "any_step" else period
+            if due.size:
+                failing = world.sample_faults(self.rng, cfg, due.size)
+                self.thrusters.health[due] = np.where(failing, cfg.failed_health, self.thrusters.health[due])
         if scripted is None or scripted.random_commands:
             resample = ids[step % cfg.command_resample_steps == 0]
             if resample.size:

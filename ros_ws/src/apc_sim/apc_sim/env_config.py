@@ -51,6 +51,10 @@ class EnvConfig:
     # twists the body like a flow would), or "centre" (trunk centre, no torque).
     disturbance_application: str = "random_point"
     fault_probability: float = 0.01  # per thruster per period
+    # When a fault can begin: "period" (only at the start of a world period, together with the new
+    # disturbance), or "any_step" (at any policy step, hazard fault_probability / period steps: the same
+    # mean rate, onsets decoupled from force changes, as in the evaluation and on the ROS stack).
+    fault_onset: str = "period"
     failed_health: float = 0.0
     thruster_time_constant_s: float = spec.THRUSTER_TIME_CONSTANT_S
     termination_angle_rad: float = 0.4  # |roll| or |pitch| beyond this ends the episode
@@ -78,6 +82,8 @@ class EnvConfig:
                              f"got {self.disturbance_application!r}")
         if not 0.0 <= self.fault_probability <= 1.0:
             raise ValueError(f"fault_probability must be in [0, 1], got {self.fault_probability}")
+        if self.fault_onset not in ("period", "any_step"):
+            raise ValueError(f"fault_onset must be 'period' or 'any_step', got {self.fault_onset!r}")
         if not 0.0 <= self.failed_health <= 1.0:
             raise ValueError(f"failed_health must be in [0, 1], got {self.failed_health}")
         if not self.thruster_time_constant_s >= 0:

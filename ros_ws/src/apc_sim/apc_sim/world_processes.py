@@ -76,8 +76,13 @@ def sample_disturbances(rng: np.random.Generator, cfg: EnvConfig, count: int) ->
 
 
 def sample_faults(rng: np.random.Generator, cfg: EnvConfig, count: int) -> np.ndarray:
-    """Boolean (count, 4): which thrusters fail this period (probability fault_probability each)."""
-    return rng.random((count, spec.NUM_THRUSTERS)) < cfg.fault_probability
+    """Boolean (count, 4): which thrusters fail now. Called once per world period with
+    ``fault_onset="period"`` (probability fault_probability each), every policy step with "any_step"
+    (probability fault_probability / period steps each: the same mean rate)."""
+    probability = cfg.fault_probability
+    if cfg.fault_onset == "any_step":
+        probability /= cfg.world_period_steps
+    return rng.random((count, spec.NUM_THRUSTERS)) < probability
 
 
 def uniform_noise(rng: np.random.Generator, half_width: float, shape: tuple[int, ...]) -> np.ndarray:

@@ -7,7 +7,11 @@
 from __future__ import annotations
 
 import copy
+import dataclasses
+import json
 from dataclasses import asdict, dataclass, field
+
+from apc_sim.env_config import EnvConfig
 
 
 @dataclass
@@ -31,7 +35,9 @@ class Stage2Config:
     max_iterations: int = 2000
     steps_per_iteration: int = 24
     epochs: int = 2
-    mini_batches: int = 4
+    # 12 mini-batches of 512: three times the optimiser steps of 4 x 1536 at the same cost per sample
+    # (8 min on the shipped teacher: force MAE 8.1 N vs 8.8 N at 50 N; policies/README.md).
+    mini_batches: int = 12
     learning_rate: float = 1e-3
     alpha: float = 0.2
     beta: float = 0.2
@@ -40,8 +46,10 @@ class Stage2Config:
     # DAgger-style aggregation: mini-batches are drawn from the samples of the last this-many
     # iterations (1 = only the batch just collected). Same number of gradient steps either way.
     replay_iterations: int = 1
-    # More faults while the student learns to see them (evaluation keeps the paper's 1 %).
-    env_overrides: dict = field(default_factory=lambda: {"fault_probability": 0.08})
+    # More faults while the student learns to see them (evaluation keeps the paper's 1 %), and fault
+    # onsets at any step rather than only together with a new disturbance at the 4 s period boundary:
+    # in the evaluation and on the ROS stack a thruster fails at an arbitrary time.
+    env_overrides: dict = field(default_factory=lambda: {"fault_probability": 0.15, "fault_onset": "any_step"})
 
 
 @dataclass
@@ -108,10 +116,44 @@ def make_config(name: str) -> TrainConfig:
         cfg.stage1.env_overrides = {"episode_length_s": 2.0}
         if cfg.stage2 is not None:
             cfg.stage2.num_envs, cfg.stage2.max_iterations, cfg.stage2.steps_per_iteration = 16, 3, 8
-            cfg.stage2.env_overrides = {"episode_length_s": 2.0, "fault_probability": 0.05}
+            cfg.stage2.env_overrides = {"episode_length_s": 2.0, "fault_probability": 0.05, "fault_onset": "any_step"}
         if cfg.teacher_from:
             cfg.teacher_from += "_smoke"
     return cfg
+
+
+def make_env_config(overrides: dict) -> EnvConfig:
+    """EnvConfig with top-level fields replaced (TypeError on unknown names)."""
+    return dataclasses.replace(EnvConfig(), **overrides)
+
+
+def apply_override(cfg: TrainConfig, assignment: str) -> None:
+    """Apply one ``STAGE.FIELD=VALUE`` or ``STAGE.env.FIELD=VALUE`` (train.py's ``--set``) to ``cfg`` in
+    place. VALUE is read as JSON, else taken as a string. Raises ValueError on an unknown or invalid name."""
+    key, sep, raw = assignment.partition("=")
+    parts = key.strip().split(".")
+    if not sep or len(parts) not in (2, 3) or parts[0] not in ("stage1", "stage2") or (
+            len(parts) == 3 and parts[1] != "env"):
+        raise ValueError(f"override must be stage1.FIELD=VALUE, stage2.FIELD=VALUE or stageN.env.FIELD=VALUE, "
+                         f"got {assignment!r}")
+    try:
+        value = json.loads(raw)
+    except json.JSONDecodeError:
+        value = raw
+    stage = getattr(cfg, parts[0])
+    if stage is None:
+        raise ValueError(f"override {assignment!r}: configuration {cfg.name} has no {parts[0]}")
+    if len(parts) == 3:
+        overrides = {**stage.env_overrides, parts[2]: value}
+        try:
+            make_env_config(overrides).validate()
+        except (TypeError, ValueError) as error:  # TypeError: no such EnvConfig field
+            raise ValueError(f"override {assignment!r}: {error}") from None
+        stage.env_overrides = overrides
+    elif parts[1] not in {f.name for f in dataclasses.fields(stage)}:
+        raise ValueError(f"override {assignment!r}: {parts[0]} has no field {parts[1]!r}")
+    else:
+        setattr(stage, parts[1], value)
 
 
 KNOWN_CONFIGS = ("apc32", "apc16", "apc64", "ppo", "apc32_wo_re")

@@ -22,18 +22,12 @@ from torch.utils.tensorboard import SummaryWriter
 from tqdm import tqdm
 
 from apc_sim import robot_spec as spec
-from apc_sim.env_config import EnvConfig
 from apc_sim.vec_env import AmphibiousVecEnv
 
-from apc_controller.learning.config import TrainConfig
+from apc_controller.learning.config import TrainConfig, make_env_config
 from apc_controller.learning.history import ObservationHistory
 from apc_controller.learning.losses import predictor_loss, student_loss
 from apc_controller.learning.models import APCActor, Predictor, StudentEncoder
-
-
-def make_env_config(overrides: dict) -> EnvConfig:
-    """EnvConfig with top-level fields replaced (raises on unknown names)."""
-    return dataclasses.replace(EnvConfig(), **overrides)
 
 
 def build_actor(runner_cfg: dict, obs: TensorDict) -> APCActor:
