@@ -36,14 +36,17 @@ def main() -> int:
     parser.add_argument("--runs", type=Path, default=REPO / "runs")
     parser.add_argument("--envs", type=int, default=128)
     parser.add_argument("--steps", type=int, default=1000)
-    parser.add_argument("--fault-probability", type=float, default=0.08)
+    parser.add_argument("--fault-probability", type=float, default=None,
+                        help="per thruster per 4 s (default: the stage-2 world of the configuration)")
     parser.add_argument("--seed", type=int, default=77)
     args = parser.parse_args()
 
     cfg = make_config(args.config)
     teacher_dir = args.runs / (cfg.teacher_from or cfg.name)
-    env = AmphibiousVecEnv(args.envs, make_env_config({"fault_probability": args.fault_probability}),
-                           seed=args.seed, nthread=1)
+    world = dict(cfg.stage2.env_overrides)
+    if args.fault_probability is not None:
+        world["fault_probability"] = args.fault_probability
+    env = AmphibiousVecEnv(args.envs, make_env_config(world), seed=args.seed, nthread=1)
     obs = env.get_observations()
     actor = load_frozen_actor(cfg, teacher_dir / "stage1" / "checkpoint.pt", obs)
     state = safe_load(args.runs / cfg.name / "stage2" / "checkpoint.pt")

@@ -57,7 +57,7 @@ def main() -> int:
     parser.add_argument("--stage1-minutes", type=float, default=None)
     parser.add_argument("--stage2-minutes", type=float, default=None)
     parser.add_argument("--stage2-fault-probability", type=float, default=None,
-                        help="thruster-fault probability per 4 s while the student learns (default: config, 0.15)")
+                        help="thruster-fault probability per 4 s while the student learns (default: config, 0.12)")
     parser.add_argument("--stage2-replay", type=int, default=None,
                         help="student batches drawn from the last N iterations' samples (default: config)")
     parser.add_argument("--set", action="append", default=[], metavar="STAGE.FIELD=VALUE",

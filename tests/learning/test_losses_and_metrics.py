@@ -116,6 +116,16 @@ def test_fault_detection_delay_and_false_alarms():
     assert metrics.fault_detection(late, true, dt, window_s=1.0)["identified"] == 0
     summary = metrics.summarise_fault_runs([result, metrics.fault_detection(late, true, dt)])
     assert summary["failures"] == 2 and summary["identified_fraction"] == 0.5
+    low, high = summary["identified_fraction_ci95"]
+    assert low < 0.5 < high and 0.0 < low and high < 1.0
+
+
+def test_wilson_interval_matches_a_hand_computed_value():
+    # 40 of 100: p = 0.4, z = 1.96 -> (p + z^2/2n) / (1 + z^2/n) = 0.4037, half-width 0.0943
+    low, high = metrics.wilson_ci95(40, 100)
+    assert low == pytest.approx(0.3094, abs=2e-4) and high == pytest.approx(0.4980, abs=2e-4)
+    assert metrics.wilson_ci95(0, 10)[0] == pytest.approx(0.0, abs=1e-12)
+    assert all(math.isnan(x) for x in metrics.wilson_ci95(0, 0))
 
 
 def test_mean_ci95():

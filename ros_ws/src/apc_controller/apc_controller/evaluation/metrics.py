@@ -102,6 +102,17 @@ def fault_detection(health_estimate: np.ndarray, health_true: np.ndarray, dt_s: 
     return {"failures": failures, "identified": len(delays), "delays_s": delays, "false_alarm_rate": false_alarms}
 
 
+def wilson_ci95(successes: int, trials: int) -> tuple[float, float]:
+    """Wilson score 95 % interval (low, high) of a binomial fraction ((nan, nan) without trials)."""
+    if trials <= 0:
+        return (math.nan, math.nan)
+    z = 1.959964
+    p = successes / trials
+    centre = (p + z * z / (2 * trials)) / (1 + z * z / trials)
+    half = z * math.sqrt(p * (1 - p) / trials + z * z / (4 * trials * trials)) / (1 + z * z / trials)
+    return (centre - half, centre + half)
+
+
 def summarise_fault_runs(runs: list[dict]) -> dict:
     """Pool :func:`fault_detection` results of several runs."""
     failures = sum(r["failures"] for r in runs)
@@ -109,9 +120,10 @@ def summarise_fault_runs(runs: list[dict]) -> dict:
     delays = [d for r in runs for d in r["delays_s"]]
     return {"failures": failures, "identified": identified,
             "identified_fraction": identified / failures if failures else math.nan,
+            "identified_fraction_ci95": wilson_ci95(identified, failures),
             "median_delay_s": float(np.median(delays)) if delays else math.nan,
             "false_alarm_rate": float(np.mean([r["false_alarm_rate"] for r in runs])) if runs else math.nan}
 
 
 __all__ = ["normalised_tracking", "mean_ci95", "steady_state_mask", "velocity_rmse", "disturbance_mae",
-           "fault_detection", "summarise_fault_runs"]
+           "fault_detection", "wilson_ci95", "summarise_fault_runs"]

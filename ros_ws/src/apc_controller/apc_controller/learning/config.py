@@ -49,7 +49,9 @@ class Stage2Config:
     # More faults while the student learns to see them (evaluation keeps the paper's 1 %), and fault
     # onsets at any step rather than only together with a new disturbance at the 4 s period boundary:
     # in the evaluation and on the ROS stack a thruster fails at an arbitrary time.
-    env_overrides: dict = field(default_factory=lambda: {"fault_probability": 0.15, "fault_onset": "any_step"})
+    # 0.12 per thruster per 4 s: 0.08 identified too few failures, 0.25 raised false alarms above 5 %
+    # (measured on the shipped teacher, policies/README.md).
+    env_overrides: dict = field(default_factory=lambda: {"fault_probability": 0.12, "fault_onset": "any_step"})
 
 
 @dataclass
