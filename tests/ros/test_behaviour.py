@@ -92,7 +92,7 @@ def test_lateral_disturbance_is_estimated(stack, probe, trained_bundle):
 
 @pytest.mark.xfail(strict=False, reason=(
     "known shortfall of the shipped policies/apc32 (see policies/README.md): in the seeded batched-env "
-    "evaluation it identifies 40 % of thruster failures within 1 s (goal: 90 %), and it misses this one "
+    "evaluation it identifies 62 % of thruster failures within 1 s (goal: 90 %), and it misses this one "
     "(FR at 0.5 m/s forward); the assertion stays as the issue states it"))
 def test_thruster_failure_is_detected(stack, probe, trained_bundle):
     t0 = _start(stack, probe, trained_bundle, vx=0.5)
