@@ -75,11 +75,12 @@ def main() -> int:
         cfg.stage1.wall_time_min = args.stage1_minutes
     if args.stage2_minutes is not None and cfg.stage2 is not None:
         cfg.stage2.wall_time_min = args.stage2_minutes
-    if args.stage2_fault_probability is not None and cfg.stage2 is not None:
-        cfg.stage2.env_overrides = {**cfg.stage2.env_overrides, "fault_probability": args.stage2_fault_probability}
-    if args.stage2_replay is not None and cfg.stage2 is not None:
-        cfg.stage2.replay_iterations = args.stage2_replay
-    for assignment in args.set:
+    assignments = []  # the stage-2 shorthands are --set assignments: one override mechanism
+    if cfg.stage2 is not None and args.stage2_fault_probability is not None:
+        assignments.append(f"stage2.env.fault_probability={args.stage2_fault_probability}")
+    if cfg.stage2 is not None and args.stage2_replay is not None:
+        assignments.append(f"stage2.replay_iterations={args.stage2_replay}")
+    for assignment in assignments + args.set:
         try:
             apply_override(cfg, assignment)
         except ValueError as error:

@@ -43,21 +43,17 @@ def test_history_window_is_oldest_first_and_restarts_on_reset():
 
 def test_student_aggregation_buffer_keeps_the_last_n_batches():
     """Stage 2's DAgger-style buffer: the last ``replay_iterations`` batches, oldest dropped first."""
-    from apc_controller.learning.config import Stage2Config
-    from apc_controller.learning.runners import StudentTrainer
+    from apc_controller.learning.replay import BatchRing
 
-    trainer = StudentTrainer.__new__(StudentTrainer)  # the buffer needs no networks
-    trainer.cfg, trainer.replay = Stage2Config(replay_iterations=2), None
-    trainer._replay_filled = trainer._replay_next = 0
+    ring = BatchRing(2)
     batches = [tuple(torch.full((3, 1), float(i)) for _ in range(3)) for i in range(3)]
-    assert trainer.remember(*batches[0])[0][:, 0].tolist() == [0, 0, 0]  # one batch so far
+    assert ring.add(*batches[0])[0][:, 0].tolist() == [0, 0, 0]  # one batch so far
     for batch in batches[1:]:
-        merged = trainer.remember(*batch)
+        merged = ring.add(*batch)
     assert len(merged[0]) == 6  # two batches kept
     assert sorted(merged[0][:, 0].tolist()) == [1, 1, 1, 2, 2, 2]  # batch 0 dropped (order: slots)
     assert all(sorted(part[:, 0].tolist()) == [1, 1, 1, 2, 2, 2] for part in merged)
-    trainer.cfg.replay_iterations = 1
-    assert trainer.remember(*batches[0])[1][:, 0].tolist() == [0, 0, 0]
+    assert BatchRing(1).add(*batches[0])[1][:, 0].tolist() == [0, 0, 0]
 
 
 def test_normalised_tracking_is_one_when_perfect_and_floor_when_far():
@@ -148,7 +144,7 @@ def test_config_overrides_set_fields_and_refuse_unknown_names():
     assert cfg.stage2.env_overrides["fault_probability"] == default["fault_probability"]  # the others stay
     for bad, message in [("stage2.minibatches=6", "no field"), ("stage2.env.fault_onst=period", "fault_onst"),
                          ("stage2.env.fault_onset=sometimes", "fault_onset"), ("stage3.epochs=2", "override must"),
-                         ("stage2.epochs", "override must")]:
+                         ("stage2.epochs", "override must"), ("stage2.env.noise={}", "nested group")]:
         with pytest.raises(ValueError, match=message):
             apply_override(cfg, bad)
     with pytest.raises(ValueError, match="has no stage2"):

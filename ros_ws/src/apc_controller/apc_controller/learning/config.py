@@ -146,6 +146,9 @@ def apply_override(cfg: TrainConfig, assignment: str) -> None:
     if stage is None:
         raise ValueError(f"override {assignment!r}: configuration {cfg.name} has no {parts[0]}")
     if len(parts) == 3:
+        if dataclasses.is_dataclass(getattr(EnvConfig(), parts[2], None)):
+            raise ValueError(f"override {assignment!r}: {parts[2]} is a nested group of EnvConfig, "
+                             f"not settable from the command line")
         overrides = {**stage.env_overrides, parts[2]: value}
         try:
             make_env_config(overrides).validate()

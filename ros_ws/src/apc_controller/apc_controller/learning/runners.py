@@ -28,6 +28,7 @@ from apc_controller.learning.config import TrainConfig, make_env_config
 from apc_controller.learning.history import ObservationHistory
 from apc_controller.learning.losses import predictor_loss, student_loss
 from apc_controller.learning.models import APCActor, Predictor, StudentEncoder
+from apc_controller.learning.replay import BatchRing
 
 
 def build_actor(runner_cfg: dict, obs: TensorDict) -> APCActor:
@@ -138,27 +139,7 @@ class StudentTrainer:
         self.student_optimizer = torch.optim.Adam(self.student.parameters(), lr=cfg.learning_rate)
         self.predictor_optimizer = torch.optim.Adam(self.predictor.parameters(), lr=cfg.learning_rate)
         self.history = ObservationHistory(num_envs)
-        # Aggregation buffer: a ring of ``replay_iterations`` batch slots, allocated at the first batch
-        # and written in place (no per-iteration copy of the whole buffer).
-        self.replay: tuple[torch.Tensor, ...] | None = None
-        self._replay_filled = self._replay_next = 0
-
-    def remember(self, histories: torch.Tensor, privileged: torch.Tensor, latents: torch.Tensor):
-        """Add a collected batch to the aggregation buffer (keeps the last ``replay_iterations``
-        batches, the oldest overwritten first); returns the filled part (views, in slot order)."""
-        slots = max(1, self.cfg.replay_iterations)
-        if slots == 1:
-            return histories, privileged, latents
-        batch = (histories, privileged, latents)
-        size = histories.shape[0]
-        if self.replay is None:
-            self.replay = tuple(torch.empty((slots * size,) + t.shape[1:], dtype=t.dtype) for t in batch)
-        start = self._replay_next * size
-        for store, t in zip(self.replay, batch):
-            store[start:start + size] = t
-        self._replay_next = (self._replay_next + 1) % slots
-        self._replay_filled = min(self._replay_filled + 1, slots)
-        return tuple(store[: self._replay_filled * size] for store in self.replay)
+        self.replay = BatchRing(cfg.replay_iterations)  # DAgger-style aggregation (1 = fresh batch only)
 
     @torch.no_grad()
     def collect(self, env: AmphibiousVecEnv, steps: int, obs: TensorDict, dones: torch.Tensor):
@@ -244,7 +225,7 @@ def train_stage2(cfg: TrainConfig, teacher_checkpoint: Path, out_dir: Path, resu
         while progress["iterations"] < s2.max_iterations and progress["wall_time_s"] < s2.wall_time_min * 60:
             start = time.monotonic()
             histories, privileged, latents, obs, dones = trainer.collect(env, s2.steps_per_iteration, obs, dones)
-            losses = trainer.update(*trainer.remember(histories, privileged, latents), batch_size=histories.shape[0])
+            losses = trainer.update(*trainer.replay.add(histories, privileged, latents), batch_size=histories.shape[0])
             progress["iterations"] += 1
             progress["env_steps"] += s2.steps_per_iteration * s2.num_envs
             progress["wall_time_s"] += time.monotonic() - start
