@@ -55,10 +55,20 @@ def _start(stack, probe, trained_bundle, **cmd) -> float:
     probe.wait_sim_time(0.5, timeout=120)
     wait_for(lambda: probe.latest("/odom") is not None and probe.latest("/apc/actuator_cmd") is not None,
              timeout=60, what="the probe receiving /odom and the controller's commands")
+    # The probe seeing apc_node's subscription does not mean apc_node already receives the probe's
+    # /cmd_vel (discovery is per direction): wait until its diagnostics say it follows the command.
+    wait_for(lambda: _diagnostics(probe).get("cmd_vel_timed_out") == "false", timeout=60,
+             what="apc_node following the probe's /cmd_vel (its /diagnostics)")
     assert probe.call(Trigger, "/sim/reset", Trigger.Request()).success
     t0 = probe.sim_time()
     assert probe.call(Trigger, "/apc_node/reset", Trigger.Request()).success
     return t0
+
+
+def _diagnostics(probe) -> dict[str, str]:
+    """The key/values of apc_node's latest /diagnostics (empty before the first)."""
+    m = probe.latest("/diagnostics")
+    return {kv.key: kv.value for kv in m.status[0].values} if m else {}
 
 
 def test_forward_command_is_tracked(stack, probe, trained_bundle):
@@ -126,10 +136,16 @@ def test_tracking_recovers_after_controller_restart(stack, probe, trained_bundle
         m = probe.latest("/thrust_feedback")
         return stamp_s(m) > t_kill and max(abs(x) for x in m.thrusts_n) < 0.05
     wait_for(thrust_zero, timeout=60, what="thrust feedback to decay to zero")
+    diagnostics_before = probe.count("/diagnostics")
     stack.apc(trained_bundle)
-    t_restart = wait_for(lambda: next((stamp_s(c) for c in probe.messages("/apc/actuator_cmd")
-                                       if stamp_s(c) > t_kill + 0.2), None), timeout=120,
-                         what="commands from the restarted controller")
+    t_first = wait_for(lambda: next((stamp_s(c) for c in probe.messages("/apc/actuator_cmd")
+                                     if stamp_s(c) > t_kill + 0.2), None), timeout=120,
+                       what="commands from the restarted controller")
+    # ... and from when it follows the probe's /cmd_vel (its discovery of the probe can lag).
+    wait_for(lambda: any(kv.key == "cmd_vel_timed_out" and kv.value == "false"
+                         for m in probe.messages("/diagnostics")[diagnostics_before:] for kv in m.status[0].values),
+             timeout=60, what="the restarted apc_node following /cmd_vel (its /diagnostics)")
+    t_restart = max(t_first, probe.sim_time())
     probe.wait_sim_time(t_restart + 3.6, timeout=180)
     v = _mean_vx(probe, t_restart + 3.0, t_restart + 3.5)
     print(f"body velocity 3 s after the restart: {v.round(3).tolist()}")

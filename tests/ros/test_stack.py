@@ -87,6 +87,7 @@ def test_nodes_exchange_messages_and_lockstep_advances_clock(stack, probe, bundl
     values = wait_for(diagnostics, timeout=30, what="/diagnostics of a window with control steps")
     assert 0 < float(values["compute_p50_ms"]) <= float(values["compute_p99_ms"])
     assert int(values["missed_ticks_total"]) == 0 and int(values["stale_events_total"]) == 0
+    assert values["cmd_vel_timed_out"] in ("true", "false") and len(values["cmd_vel_in_use"].split()) == 4
     assert sim.proc.poll() is None and apc.proc.poll() is None
 
 

@@ -429,6 +429,10 @@ class ApcNode(Node):
             "period_jitter_p99_ms": (f"{np.percentile(np.abs(periods - np.median(periods)), 99):.3f}"
                                      if periods.size else "nan"),
             "deadline_s": str(self._p["deadline_s"]),
+            # The velocity command the policy is following now (zero while /cmd_vel is timed out).
+            "cmd_vel_timed_out": "true" if self._cmd_vel_timed_out else "false",
+            "cmd_vel_in_use": " ".join(f"{v:.3f}" for v in (0.0 * self._cmd_vel if self._cmd_vel_timed_out
+                                                            else self._cmd_vel)),
         }
         values.update({f"{k}_total": str(v) for k, v in self.counts.items()})
         values.update({f"{k}_in_window": str(v) for k, v in window.items() if k != "steps"})
