@@ -16,7 +16,7 @@ import sys
 import time
 from pathlib import Path
 
-from apc_controller.evaluation.evaluate import compare, evaluate_faults, evaluate_tracking
+from apc_controller.evaluation.evaluate import THRUST_BANDS_N, compare, evaluate_faults, evaluate_tracking
 from apc_controller.learning.bundle import MANIFEST_FILE, PolicyBundle
 
 REPO = Path(__file__).resolve().parents[1]
@@ -94,6 +94,14 @@ def main() -> int:
             lines.append(f"| {name} | {f['failures']} | {f['identified_fraction']:.2f} ({low:.2f}-{high:.2f}) | "
                          f"{f['median_delay_s']:.2f} | "
                          f"{f['false_alarm_rate']:.3f} | {_fmt(f['tracking_with_fault'])} |")
+    bands = [f"{low:g}-{high:g} N" if high is not None else f">= {low:g} N" for low, high in THRUST_BANDS_N]
+    lines += ["", "Failures identified within 1 s by how hard the failed thruster was working (mean |ESC feedback| "
+              "over the 1 s after the failure): a failure shows only through the force that goes missing.", "",
+              "| policy | " + " | ".join(bands) + " |", "|---" * (len(bands) + 1) + "|"]
+    for name, result in results.items():
+        if result["faults"]:
+            lines.append(f"| {name} | " + " | ".join(
+                f"{b['identified']} / {b['failures']}" for b in result["faults"]["by_failed_thruster_thrust"]) + " |")
     if "apc32" in results and "ppo" in results:
         lines += ["", "APC (latent 32) minus PPO, difference of means ± 95 % half-width (Welch):", "",
                   "| F [N] | tracking diff | APC better? | RMSE diff [m/s] | APC better? |", "|---|---|---|---|---|"]

@@ -4,8 +4,11 @@
   python scripts/run_mission.py [--policy policies/apc32] [--mission scripts/missions/default.json]
 
 Starts ``sim_node`` (lockstep, sim time), ``apc_node`` (the shipped policy) and ``recorder_node`` with
-``ros2 run``, drives the mission (cmd_vel and the simulator's services at scheduled sim times) from this
-process, stops everything, and writes runs/mission/<time>/ {bag/, report.md, metrics.json, plot.png}.
+``ros2 run``; once the recorder receives every topic of the report and apc_node follows this process's
+/cmd_vel, resets the simulator and the controller and drives the mission from that reset (cmd_vel and
+the simulator's services at scheduled sim times); then stops everything and writes
+runs/mission/<time>/ {bag/, report.md, metrics.json, plot.png}, the report covering the mission from
+the reset on.
 """
 
 from __future__ import annotations
@@ -23,6 +26,7 @@ import rclpy
 from geometry_msgs.msg import Twist, Vector3
 from rclpy.node import Node
 from rclpy.parameter import Parameter
+from diagnostic_msgs.msg import DiagnosticArray
 from std_srvs.srv import Trigger
 
 from apc_msgs.srv import InjectFault, SetDisturbance
@@ -61,7 +65,8 @@ def stop(proc: subprocess.Popen, timeout_s: float = 10.0) -> int:
 
 
 class MissionDriver(Node):
-    """Publishes the mission's cmd_vel and calls the simulator's services at their sim times."""
+    """Publishes the mission's cmd_vel and calls the simulator's services at their sim times, counted
+    from :meth:`begin` (a zero command before it)."""
 
     def __init__(self, mission: dict) -> None:
         super().__init__("mission_driver", parameter_overrides=[Parameter("use_sim_time", value=True)])
@@ -69,26 +74,75 @@ class MissionDriver(Node):
         self.cmd_pub = self.create_publisher(Twist, "/cmd_vel", 10)
         self.disturbance = self.create_client(SetDisturbance, "/sim/set_disturbance")
         self.fault = self.create_client(InjectFault, "/sim/inject_fault")
-        self.reset = self.create_client(Trigger, "/sim/reset")
+        self.sim_reset = self.create_client(Trigger, "/sim/reset")
+        self.controller_reset = self.create_client(Trigger, "/apc_node/reset")
         self.pending = sorted([(t, "disturbance", f) for t, f in mission.get("disturbances", [])]
                               + [(t, "fault", (i, h)) for t, i, h in mission.get("faults", [])])
         self.commands = sorted(mission["commands"])
+        self.diagnostics: dict[str, str] = {}
+        self.create_subscription(DiagnosticArray, "/diagnostics", self._on_diagnostics, 10)
         self.create_timer(0.05, self.tick)  # sim-time timer
         self.sim_time_s = 0.0
+        self.start_time_s: float | None = None  # sim time of the reset the mission counts from
+
+    @property
+    def mission_time_s(self) -> float:
+        return self.sim_time_s - self.start_time_s if self.start_time_s is not None else 0.0
+
+    def _on_diagnostics(self, msg: DiagnosticArray) -> None:
+        for status in msg.status:
+            if status.name.startswith("apc_node"):
+                self.diagnostics = {kv.key: kv.value for kv in status.values}
+
+    def call(self, client, request, what: str, timeout_s: float = 30.0):
+        """Call a service and spin until it answers; raise with ``what`` if it does not."""
+        if not client.wait_for_service(timeout_sec=timeout_s):
+            raise TimeoutError(f"{what}: service not available after {timeout_s} s")
+        future = client.call_async(request)
+        rclpy.spin_until_future_complete(self, future, timeout_sec=timeout_s)
+        if not future.done() or not future.result().success:
+            raise RuntimeError(f"{what} failed: {future.result() if future.done() else 'no answer'}")
+        return future.result()
+
+    def begin(self) -> None:
+        """Reset the simulator and then the controller; the mission clock starts at the reset."""
+        self.call(self.sim_reset, Trigger.Request(), "/sim/reset")
+        self.sim_time_s = self.get_clock().now().nanoseconds * 1e-9
+        self.start_time_s = self.sim_time_s
+        self.call(self.controller_reset, Trigger.Request(), "/apc_node/reset")
+        self.get_logger().info(f"mission starts at sim time {self.start_time_s:.2f} s")
 
     def tick(self) -> None:
         self.sim_time_s = self.get_clock().now().nanoseconds * 1e-9
-        current = [c for t, c in self.commands if t <= self.sim_time_s]
+        started = self.start_time_s is not None
+        current = [c for t, c in self.commands if started and t <= self.mission_time_s]
         vx, vy, vz, yaw_rate = current[-1] if current else (0.0, 0.0, 0.0, 0.0)
         self.cmd_pub.publish(Twist(linear=Vector3(x=vx, y=vy, z=vz), angular=Vector3(z=yaw_rate)))
-        while self.pending and self.pending[0][0] <= self.sim_time_s:
+        while started and self.pending and self.pending[0][0] <= self.mission_time_s:
             _, kind, value = self.pending.pop(0)
             if kind == "disturbance":
                 request = SetDisturbance.Request(use_random_process=False, force_n=Vector3(x=value[0], y=value[1], z=value[2]))
                 self.disturbance.call_async(request)
             else:
                 self.fault.call_async(InjectFault.Request(thruster_index=int(value[0]), health=float(value[1])))
-            self.get_logger().info(f"t={self.sim_time_s:.2f} s: {kind} {value}")
+            self.get_logger().info(f"t={self.mission_time_s:.2f} s: {kind} {value}")
+
+
+# Recording has begun once the recorder logged a first message on each of these (run_mission waits
+# for them before it resets the stack, so the bag holds the whole mission even when discovery is slow).
+REPORT_TOPICS = ("/odom", "/cmd_vel", "/sim/ground_truth", "/apc/actuator_cmd", "/apc/disturbance_estimate")
+
+
+def spin_until(driver: MissionDriver, condition, what: str, procs: dict, timeout_s: float = 60.0) -> None:
+    """Spin the driver until ``condition()`` holds; raise if it does not in time or a node died."""
+    deadline = time.monotonic() + timeout_s
+    while not condition():
+        if time.monotonic() > deadline:
+            raise TimeoutError(f"waited {timeout_s:.0f} s for {what}")
+        for name, proc in procs.items():
+            if proc.poll() is not None:
+                raise RuntimeError(f"{name} exited with {proc.returncode} while waiting for {what}")
+        rclpy.spin_once(driver, timeout_sec=0.1)
 
 
 def main() -> int:
@@ -117,8 +171,15 @@ def main() -> int:
         driver = MissionDriver(mission)
         procs["sim"] = start("apc_sim", "sim_node", {"mode": "lockstep", "seed": args.seed}, out / "sim_node.log")
         wait_for_line(out / "sim_node.log", "sim_node started", procs["sim"])
+        recorder_log = out / "recorder.log"
+        spin_until(driver, lambda: all(f"first message on {topic}" in recorder_log.read_text(errors="replace")
+                                       for topic in REPORT_TOPICS),
+                   f"the recorder to receive {', '.join(REPORT_TOPICS)}", procs)
+        spin_until(driver, lambda: driver.diagnostics.get("cmd_vel_timed_out") == "false",
+                   "apc_node to follow the mission's /cmd_vel (its /diagnostics)", procs)
+        driver.begin()
         wall_start = time.monotonic()
-        while driver.sim_time_s < mission["duration_s"]:
+        while driver.mission_time_s < mission["duration_s"]:
             rclpy.spin_once(driver, timeout_sec=0.1)
             for name, proc in procs.items():
                 if proc.poll() is not None:
@@ -126,6 +187,7 @@ def main() -> int:
             if time.monotonic() - wall_start > 10 * mission["duration_s"] + 60:
                 raise TimeoutError("the mission ran far slower than real time; is the simulator advancing?")
         wall_s = time.monotonic() - wall_start
+        start_time_s = driver.start_time_s
         driver.destroy_node()
         rclpy.shutdown()
     finally:
@@ -134,7 +196,8 @@ def main() -> int:
                 stop(procs[name])
     print(f"[mission] {mission['duration_s']:.0f} s of sim time in {wall_s:.1f} s wall "
           f"({mission['duration_s'] / wall_s:.1f}x real time)")
-    result = write_report(bag, out, title=f"APC mission: {args.mission.stem} with {args.policy.name}")
+    result = write_report(bag, out, title=f"APC mission: {args.mission.stem} with {args.policy.name}",
+                          start_time_s=start_time_s)
     print((out / "report.md").read_text())
     print(f"[mission] report: {out / 'report.md'}  plot: {out / 'plot.png'}  bag: {bag}")
     return 0 if result["samples"] > 0 else 1

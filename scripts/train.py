@@ -40,6 +40,17 @@ def git_commit() -> str:
         return "unknown"
 
 
+def git_dirty() -> bool | None:
+    """Whether tracked files other than policies/ differ from that commit (then the commit alone does not
+    reproduce the run; the shipped bundles themselves do not count)."""
+    try:
+        return bool(subprocess.run(["git", "status", "--porcelain", "--untracked-files=no", "--", ".",
+                                    ":(exclude)policies"], cwd=REPO,
+                                   capture_output=True, text=True, check=True).stdout.strip())
+    except (OSError, subprocess.CalledProcessError):
+        return None
+
+
 def machine() -> dict:
     return {"platform": platform.platform(), "processor": platform.processor() or platform.machine(),
             "cpus": os.cpu_count(), "torch": torch.__version__, "torch_threads": torch.get_num_threads()}
@@ -57,7 +68,7 @@ def main() -> int:
     parser.add_argument("--stage1-minutes", type=float, default=None)
     parser.add_argument("--stage2-minutes", type=float, default=None)
     parser.add_argument("--stage2-fault-probability", type=float, default=None,
-                        help="thruster-fault probability per 4 s while the student learns (default: config, 0.12)")
+                        help="thruster-fault probability per 4 s while the student learns (default: config, 0.3; faults recover, stage2.env.fault_recovery_probability)")
     parser.add_argument("--stage2-replay", type=int, default=None,
                         help="student batches drawn from the last N iterations' samples (default: config)")
     parser.add_argument("--set", action="append", default=[], metavar="STAGE.FIELD=VALUE",
@@ -92,6 +103,7 @@ def main() -> int:
     export_dir = args.export or REPO / "policies" / cfg.name
     resume = not args.no_resume
     record: dict = {"config": cfg.to_dict(), "seed": cfg.seed, "machine": machine(), "git_commit": git_commit(),
+                    "git_dirty": git_dirty(),
                     "started_utc": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime())}
 
     if args.stage in ("1", "all") and not cfg.teacher_from:

@@ -10,8 +10,9 @@ mkdir -p runs
 export OMP_NUM_THREADS=1
 T="python scripts/train.py --threads 1 --quiet"
 (
-  # stage 1 stops at max_iterations (3000 = 18.4 M env steps) or the budget, whichever comes first
-  $T --config apc32 --stage1-minutes "${APC_STAGE1_MIN:-50}" --stage2-minutes "${APC_STAGE2_MIN:-13}" "$@"
+  # stage 1 stops at max_iterations (3000 = 18.4 M env steps, 31.9 min here beside the other lane) or the
+  # budget, whichever comes first; stage 2 gets the rest of the 60 min APC budget
+  $T --config apc32 --stage1-minutes "${APC_STAGE1_MIN:-50}" --stage2-minutes "${APC_STAGE2_MIN:-27.5}" "$@"
   $T --config apc32_wo_re --stage2-minutes "${APC_WO_RE_STAGE2_MIN:-8}" "$@"
   $T --config apc16 --stage1-minutes "${APC_ABLATION_STAGE1_MIN:-15}" --stage2-minutes 6 "$@"
 ) > runs/lane_a.log 2>&1 &

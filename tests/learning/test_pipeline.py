@@ -153,3 +153,16 @@ def test_shipped_policies_load_and_act(name):
 def test_shipped_policies_are_small():
     total = sum(f.stat().st_size for f in (REPO / "policies").rglob("*") if f.is_file()) if (REPO / "policies").exists() else 0
     assert total < 5 * 1024 * 1024
+
+
+def test_fault_evaluation_splits_failures_by_how_hard_the_thruster_worked(smoke_bundles):
+    """evaluate_faults: one failure per episode, and its thrust bands partition those failures."""
+    from apc_controller.evaluation.evaluate import THRUST_BANDS_N, evaluate_faults
+
+    summary = evaluate_faults(PolicyBundle(smoke_bundles["apc32"]), episodes=6, seed=3, nthread=1)
+    bands = summary["by_failed_thruster_thrust"]
+    assert [tuple(b["thrust_n"]) for b in bands] == list(THRUST_BANDS_N)
+    assert 1 <= summary["failures"] <= 6  # a smoke policy may tip over before its failure
+    assert sum(b["failures"] for b in bands) == summary["failures"]
+    assert sum(b["identified"] for b in bands) == summary["identified"]
+    assert all(0 <= b["identified"] <= b["failures"] for b in bands)

@@ -86,18 +86,23 @@ def pytest_configure(config):
 
 @pytest.fixture
 def stack(start_node):
-    """Start the nodes: ``stack.sim(**params)``, ``stack.apc(policy_path, **params)`` -> NodeProcess."""
+    """Start the nodes: ``stack.sim(**params)``, ``stack.apc(policy_path, **params)``,
+    ``stack.recorder(output, **params)`` -> NodeProcess."""
+    def launch(package, executable, params, ready, timeout):
+        p = start_node(["ros2", "run", package, executable, *ros_args(params)])
+        if ready:
+            p.wait_for_line(ready, timeout=timeout)
+        return p
+
     class Stack:
         def sim(self, wait=True, **params):
-            p = start_node(["ros2", "run", "apc_sim", "sim_node", *ros_args(params)])
-            if wait:
-                p.wait_for_line(r"sim_node started", timeout=60)
-            return p
+            return launch("apc_sim", "sim_node", params, wait and r"sim_node started", 60)
 
         def apc(self, policy_path, wait=True, **params):
             params = {"use_sim_time": True, "policy_path": str(policy_path), **params}
-            p = start_node(["ros2", "run", "apc_controller", "apc_node", *ros_args(params)])
-            if wait:
-                p.wait_for_line(r"apc_node started", timeout=90)
-            return p
+            return launch("apc_controller", "apc_node", params, wait and r"apc_node started", 90)
+
+        def recorder(self, output, wait=True, **params):
+            params = {"use_sim_time": True, "output": str(output), **params}
+            return launch("apc_controller", "recorder_node", params, wait and r"recorder_node started", 60)
     return Stack()

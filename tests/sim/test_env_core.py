@@ -64,6 +64,10 @@ def test_reward_terms_equal_hand_computed_values():
         np.testing.assert_allclose(terms[name], values, rtol=1e-12, atol=1e-12, err_msg=name)
     np.testing.assert_allclose(reward.normalised_tracking(terms["r_vel"], terms["r_ang"]),
                                [(r_vel + r_ang) / 4, 1.0], rtol=1e-12)
+    # a lighter thrust weight (EnvConfig.thrust_penalty) changes only the thrust part of (9)
+    light = reward.reward_terms(v, w, cmd, tau, thrust, dq, thrust_penalty=1e-5)
+    assert light["r_penalty"][0] == pytest.approx(-1e-4 * 1200 - 1e-5 * 4100 - 0.01 * 0.12, abs=1e-12)
+    assert light["r_vel"][0] == terms["r_vel"][0]
 
 
 def test_env_reward_uses_true_state_thrust_and_target_change(make_env):
@@ -90,6 +94,14 @@ def test_env_reward_uses_true_state_thrust_and_target_change(make_env):
     _, _, _, _, info = env.step(action)
     t = env.true_readings()
     penalty = (-1e-4 * (t.joint_torque_nm ** 2).sum(-1) - 1e-4 * (env._thrust_ctrl[:, -1] ** 2).sum(-1))
+    np.testing.assert_allclose(info["reward_terms"]["r_penalty"], penalty, rtol=1e-9)
+    # EnvConfig.thrust_penalty reaches the env's reward
+    light = make_env(2, quiet_cfg(thrust_penalty=1e-5))
+    light.set_commands(np.array([0.5, 0.0, 0.0, 0.2]))
+    _, _, _, _, info = light.step(action)
+    t = light.true_readings()
+    penalty = (-1e-4 * (t.joint_torque_nm ** 2).sum(-1) - 1e-5 * (light._thrust_ctrl[:, -1] ** 2).sum(-1)
+               - 0.01 * 12 * 0.1 ** 2)
     np.testing.assert_allclose(info["reward_terms"]["r_penalty"], penalty, rtol=1e-9)
 
 

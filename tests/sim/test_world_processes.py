@@ -165,6 +165,40 @@ def test_any_step_fault_onset_keeps_the_rate_and_leaves_the_disturbance_clock(ma
     assert off_period_onsets > 0.9 * onsets
 
 
+def test_recovering_faults_come_back_at_the_configured_rate(make_env):
+    """fault_recovery_probability q: a failed thruster returns to health 1 with hazard q / 200 per step
+    ("any_step"); with the default q = 0 no failed thruster ever comes back within the episode."""
+    p, q = 0.5, 0.5
+    cfg = quiet_cfg(fault_probability=p, fault_recovery_probability=q, fault_onset="any_step",
+                    termination_angle_rad=3.0)
+    env = make_env(64, cfg, seed=11, scenario=None)
+    permanent = make_env(64, quiet_cfg(fault_probability=p, fault_onset="any_step", termination_angle_rad=3.0),
+                         seed=11, scenario=None)
+    health, permanent_health = env.thrusters.health.copy(), permanent.thrusters.health.copy()
+    failed_steps = recoveries = permanent_recoveries = 0
+    for _ in range(150):
+        env.step(zeros_action(env))
+        permanent.step(zeros_action(permanent))
+        kept = (env.episode_step != 0)[:, None]
+        failed_before = kept & (health == 0.0)
+        failed_steps += int(failed_before.sum())
+        recoveries += int((failed_before & (env.thrusters.health == 1.0)).sum())
+        permanent_kept = (permanent.episode_step != 0)[:, None]
+        permanent_recoveries += int((permanent_kept & (permanent_health == 0.0)
+                                     & (permanent.thrusters.health == 1.0)).sum())
+        health, permanent_health = env.thrusters.health.copy(), permanent.thrusters.health.copy()
+    hazard = q / cfg.world_period_steps
+    mean, sd = hazard * failed_steps, math.sqrt(failed_steps * hazard * (1 - hazard))
+    assert failed_steps > 1000
+    assert abs(recoveries - mean) < 4 * sd, f"{recoveries} recoveries in {failed_steps} failed steps, expected {mean:.0f}"
+    assert permanent_recoveries == 0
+
+
+def test_invalid_fault_recovery_probability_is_refused():
+    with pytest.raises(ValueError, match="fault_recovery_probability"):
+        quiet_cfg(fault_recovery_probability=1.5).validate()
+
+
 def test_unknown_fault_onset_is_refused():
     with pytest.raises(ValueError, match="fault_onset"):
         quiet_cfg(fault_onset="sometimes").validate()

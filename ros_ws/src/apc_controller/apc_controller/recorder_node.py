@@ -3,7 +3,8 @@
 PyPI has no ``ros2 bag``; this node is the project's recorder. Parameters:
   output (string, required): bag directory to create
   topics (string[]): topics to record (default: the APC stack's topics)
-Timestamps are the receive time on the node's clock (sim time with use_sim_time).
+Timestamps are the receive time on the node's clock (sim time with use_sim_time). The first message
+on each topic is logged ("first message on /odom"), so a driver can tell when recording has begun.
 """
 
 from __future__ import annotations
@@ -45,6 +46,7 @@ class RecorderNode(Node):
         if unknown:
             raise ValueError(f"recorder_node knows the types of {sorted(DEFAULT_TOPICS)}, not of {unknown}")
         self.bag = BagWriter(output)
+        self._seen: set[str] = set()
         for topic in topics:
             msgtype = DEFAULT_TOPICS[topic]
             # Best effort matches both best-effort and reliable publishers.
@@ -56,6 +58,9 @@ class RecorderNode(Node):
     def _callback(self, topic: str, msgtype: str):
         def record(data: bytes) -> None:
             self.bag.write(topic, msgtype, data, self.get_clock().now().nanoseconds)
+            if topic not in self._seen:  # tells operators (and run_mission.py) the topic is matched
+                self._seen.add(topic)
+                self.get_logger().info(f"first message on {topic}")
         return record
 
 

@@ -204,7 +204,8 @@ class BatchedAmphibiousEnv:
 
         true = self.true_readings()
         terms = reward.reward_terms(true.base_lin_vel_mps, true.base_ang_vel_radps, self.commands,
-                                    true.joint_torque_nm, self._thrust_ctrl[:, -1], target_change)
+                                    true.joint_torque_nm, self._thrust_ctrl[:, -1], target_change,
+                                    thrust_penalty=self.cfg.thrust_penalty)
         self.last_reward_terms = terms
         roll, pitch = observation.roll_pitch(true.quat_wxyz)
         unstable = ~np.all(np.isfinite(self.state[:, self._qvel]), axis=1)
@@ -242,8 +243,11 @@ class BatchedAmphibiousEnv:
         if scripted is None or scripted.random_faults:
             due = ids if cfg.fault_onset == "any_step" else period
             if due.size:
-                failing = world.sample_faults(self.rng, cfg, due.size)
-                self.thrusters.health[due] = np.where(failing, cfg.failed_health, self.thrusters.health[due])
+                health = self.thrusters.health[due]
+                # recover first, so a thruster that comes back cannot fail again on the same draw
+                recovering = world.sample_recoveries(self.rng, cfg, due.size) & (health < 1.0)
+                failing = world.sample_faults(self.rng, cfg, due.size) & ~recovering
+                self.thrusters.health[due] = np.where(failing, cfg.failed_health, np.where(recovering, 1.0, health))
         if scripted is None or scripted.random_commands:
             resample = ids[step % cfg.command_resample_steps == 0]
             if resample.size:

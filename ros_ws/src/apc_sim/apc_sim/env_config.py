@@ -5,7 +5,7 @@ from __future__ import annotations
 import math
 from dataclasses import asdict, dataclass, field
 
-from apc_sim import robot_spec as spec
+from apc_sim import reward, robot_spec as spec
 from apc_sim.water import WaterConfig
 
 
@@ -55,10 +55,15 @@ class EnvConfig:
     # disturbance), or "any_step" (at any policy step, hazard fault_probability / period steps: the same
     # mean rate, onsets decoupled from force changes, as in the evaluation and on the ROS stack).
     fault_onset: str = "period"
+    # A failed thruster comes back (health 1) with this probability per period, on the same clock as
+    # the onsets (so a mean fault duration of world_period_s / p). 0 = faults last to the episode end
+    # (Table I). Used in stage 2: more onsets for the same failed fraction of thruster-time.
+    fault_recovery_probability: float = 0.0
     failed_health: float = 0.0
     thruster_time_constant_s: float = spec.THRUSTER_TIME_CONSTANT_S
     termination_angle_rad: float = 0.4  # |roll| or |pitch| beyond this ends the episode
     reward_scale: float = spec.POLICY_DT_S  # PPO sees r_total * dt (a constant scale of eq. 10)
+    thrust_penalty: float = reward.THRUST_PENALTY  # weight of ||f||^2 [1/N^2] in eq. (9)
     initial_joint_noise_rad: float = 0.1
     initial_velocity_noise_mps: float = 0.1
     spawn_height_m: float = 2.0
@@ -82,10 +87,14 @@ class EnvConfig:
                              f"got {self.disturbance_application!r}")
         if not 0.0 <= self.fault_probability <= 1.0:
             raise ValueError(f"fault_probability must be in [0, 1], got {self.fault_probability}")
+        if not 0.0 <= self.fault_recovery_probability <= 1.0:
+            raise ValueError(f"fault_recovery_probability must be in [0, 1], got {self.fault_recovery_probability}")
         if self.fault_onset not in ("period", "any_step"):
             raise ValueError(f"fault_onset must be 'period' or 'any_step', got {self.fault_onset!r}")
         if not 0.0 <= self.failed_health <= 1.0:
             raise ValueError(f"failed_health must be in [0, 1], got {self.failed_health}")
+        if not self.thrust_penalty >= 0:
+            raise ValueError(f"thrust_penalty must be >= 0, got {self.thrust_penalty}")
         if not self.thruster_time_constant_s >= 0:
             raise ValueError(f"thruster_time_constant_s must be >= 0, got {self.thruster_time_constant_s}")
         if not self.termination_angle_rad > 0:

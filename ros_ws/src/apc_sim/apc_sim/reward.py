@@ -33,12 +33,13 @@ def tracking_terms(base_lin_vel_mps: np.ndarray, base_ang_vel_radps: np.ndarray,
 
 
 def reward_terms(base_lin_vel_mps: np.ndarray, base_ang_vel_radps: np.ndarray, commands: np.ndarray,
-                 joint_torques_nm: np.ndarray, thrusts_n: np.ndarray,
-                 joint_target_change_rad: np.ndarray) -> dict[str, np.ndarray]:
-    """Each term of eqs. (6)-(9) and the total (10), per environment (arrays of shape (N,))."""
+                 joint_torques_nm: np.ndarray, thrusts_n: np.ndarray, joint_target_change_rad: np.ndarray,
+                 thrust_penalty: float = THRUST_PENALTY) -> dict[str, np.ndarray]:
+    """Each term of eqs. (6)-(9) and the total (10), per environment (arrays of shape (N,)).
+    ``thrust_penalty`` is the weight of ||f||^2 in eq. (9) (EnvConfig.thrust_penalty)."""
     r_vel, r_ang = tracking_terms(base_lin_vel_mps, base_ang_vel_radps, commands)
     r_orn = -(base_ang_vel_radps[..., 0] ** 2 + base_ang_vel_radps[..., 1] ** 2)
-    r_penalty = (-TORQUE_PENALTY * (joint_torques_nm ** 2).sum(-1) - THRUST_PENALTY * (thrusts_n ** 2).sum(-1)
+    r_penalty = (-TORQUE_PENALTY * (joint_torques_nm ** 2).sum(-1) - thrust_penalty * (thrusts_n ** 2).sum(-1)
                  - TARGET_RATE_PENALTY * (joint_target_change_rad ** 2).sum(-1))
     terms = {"r_vel": r_vel, "r_ang": r_ang, "r_orn": r_orn, "r_penalty": r_penalty}
     terms["r_total"] = sum(REWARD_WEIGHTS[name] * value for name, value in terms.items())

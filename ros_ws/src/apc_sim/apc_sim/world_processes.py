@@ -75,14 +75,25 @@ def sample_disturbances(rng: np.random.Generator, cfg: EnvConfig, count: int) ->
     return force, point
 
 
-def sample_faults(rng: np.random.Generator, cfg: EnvConfig, count: int) -> np.ndarray:
-    """Boolean (count, 4): which thrusters fail now. Called once per world period with
-    ``fault_onset="period"`` (probability fault_probability each), every policy step with "any_step"
-    (probability fault_probability / period steps each: the same mean rate)."""
-    probability = cfg.fault_probability
+def _per_draw(cfg: EnvConfig, probability_per_period: float) -> float:
+    """A per-period probability as the probability of one draw: once per period with
+    ``fault_onset="period"``, every policy step with "any_step" (hazard p / period steps, same mean rate)."""
     if cfg.fault_onset == "any_step":
-        probability /= cfg.world_period_steps
-    return rng.random((count, spec.NUM_THRUSTERS)) < probability
+        return probability_per_period / cfg.world_period_steps
+    return probability_per_period
+
+
+def sample_faults(rng: np.random.Generator, cfg: EnvConfig, count: int) -> np.ndarray:
+    """Boolean (count, 4): which thrusters fail now (fault_probability per thruster per period)."""
+    return rng.random((count, spec.NUM_THRUSTERS)) < _per_draw(cfg, cfg.fault_probability)
+
+
+def sample_recoveries(rng: np.random.Generator, cfg: EnvConfig, count: int) -> np.ndarray:
+    """Boolean (count, 4): which failed thrusters come back now (fault_recovery_probability per period).
+    Draws nothing when recovery is off, so the random stream of the default configuration is unchanged."""
+    if cfg.fault_recovery_probability == 0.0:
+        return np.zeros((count, spec.NUM_THRUSTERS), dtype=bool)
+    return rng.random((count, spec.NUM_THRUSTERS)) < _per_draw(cfg, cfg.fault_recovery_probability)
 
 
 def uniform_noise(rng: np.random.Generator, half_width: float, shape: tuple[int, ...]) -> np.ndarray:

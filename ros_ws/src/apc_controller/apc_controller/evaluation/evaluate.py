@@ -37,7 +37,7 @@ def rollout(bundle: PolicyBundle, cfg: EnvConfig, episodes: int, seed: int, nthr
     rec = {name: np.zeros((steps, episodes) + shape) for name, shape in {
         "lin_vel": (3,), "commands": (4,), "disturbance_world": (3,), "disturbance_body": (3,),
         "force_estimate": (3,), "health_estimate": (spec.NUM_THRUSTERS,), "health_true": (spec.NUM_THRUSTERS,),
-        "r_vel": (), "r_ang": (), "r_total": (), "alive": ()}.items()}
+        "thrust_feedback": (spec.NUM_THRUSTERS,), "r_vel": (), "r_ang": (), "r_total": (), "alive": ()}.items()}
     alive = np.ones(episodes, dtype=bool)
     obs = env.obs
     try:
@@ -57,6 +57,7 @@ def rollout(bundle: PolicyBundle, cfg: EnvConfig, episodes: int, seed: int, nthr
             obs, _, terminated, truncated, info = env.step(out.actions)
             terms = info["reward_terms"]
             rec["lin_vel"][t] = info["base_lin_vel_mps"]
+            rec["thrust_feedback"][t] = env.thrusters.feedback_n
             for name in ("r_vel", "r_ang", "r_total"):
                 rec[name][t] = terms[name]
             rec["alive"][t] = alive
@@ -96,6 +97,10 @@ def evaluate_tracking(bundle: PolicyBundle, disturbance_n: float, episodes: int 
     return result
 
 
+FAULT_WINDOW_STEPS = int(round(1.0 / spec.POLICY_DT_S))  # the 1 s identification window
+THRUST_BANDS_N = ((0.0, 20.0), (20.0, 35.0), (35.0, None))  # None: no upper bound
+
+
 def evaluate_faults(bundle: PolicyBundle, episodes: int = 50, seed: int = 100, disturbance_n: float = 50.0,
                     nthread: int | None = None) -> dict:
     """One thruster fails per episode at a random time in [5, 15] s; detection within 1 s."""
@@ -112,6 +117,15 @@ def evaluate_faults(bundle: PolicyBundle, episodes: int = 50, seed: int = 100, d
         runs.append(metrics.fault_detection(rec["health_estimate"][keep, e], rec["health_true"][keep, e],
                                             spec.POLICY_DT_S))
     summary = metrics.summarise_fault_runs(runs)
+    # A failure shows only through the force that goes missing: split by how hard the failed thruster
+    # was working (its ESC feedback = the healthy-rotor thrust, mean |.| over the 1 s after the onset).
+    working_n = np.array([np.abs(rec["thrust_feedback"][step:step + FAULT_WINDOW_STEPS, e, thruster]).mean()
+                          for e, (step, thruster) in enumerate(schedule)])
+    summary["by_failed_thruster_thrust"] = [
+        {"thrust_n": [low, high], "failures": sum(runs[e]["failures"] for e in np.flatnonzero(band)),
+         "identified": sum(runs[e]["identified"] for e in np.flatnonzero(band))}
+        for low, high in THRUST_BANDS_N
+        for band in [(working_n >= low) & (working_n < (np.inf if high is None else high))]]
     summary["tracking_with_fault"] = metrics.mean_ci95(
         (metrics.normalised_tracking(rec["r_vel"], rec["r_ang"]) * alive).mean(0))
     return summary

@@ -19,8 +19,9 @@ def _stamp(msg) -> float:
     return msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9
 
 
-def load_run(bag: Path) -> dict[str, np.ndarray]:
-    """Time series of a run, sampled at the odometry ticks (sim time [s])."""
+def load_run(bag: Path, start_time_s: float | None = None) -> dict[str, np.ndarray]:
+    """Time series of a run, sampled at the odometry ticks (sim time [s]); with ``start_time_s`` only
+    the ticks from then on (e.g. from the reset a mission counts from)."""
     odom, cmd, truth, estimate = [], [], [], []
     for topic, log_ns, msg in read_bag(bag, ["/odom", "/cmd_vel", "/sim/ground_truth", "/apc/disturbance_estimate"]):
         if topic == "/odom":
@@ -39,6 +40,10 @@ def load_run(bag: Path) -> dict[str, np.ndarray]:
     if not odom:
         raise ValueError(f"bag {bag} has no /odom messages")
     odom = np.array(sorted(odom))
+    if start_time_s is not None:
+        odom = odom[odom[:, 0] >= start_time_s - 1e-9]
+        if not odom.size:
+            raise ValueError(f"bag {bag} has no /odom messages after sim time {start_time_s:.2f} s")
     t = odom[:, 0]
 
     def hold(samples: list, width: int) -> np.ndarray:
@@ -75,18 +80,21 @@ def compute_metrics(run: dict) -> dict:
     return result
 
 
-def write_report(bag: Path, out_dir: Path, title: str = "APC mission") -> dict:
-    """Write report.md, metrics.json and plot.png for the run in ``bag``; returns the metrics."""
+def write_report(bag: Path, out_dir: Path, title: str = "APC mission", start_time_s: float | None = None) -> dict:
+    """Write report.md, metrics.json and plot.png for the run in ``bag`` (from sim time ``start_time_s``
+    on, if given); returns the metrics."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    run = load_run(bag)
+    run = load_run(bag, start_time_s)
     result = compute_metrics(run)
+    if start_time_s is not None:
+        result["start_time_s"] = start_time_s
     out_dir.mkdir(parents=True, exist_ok=True)
     (out_dir / "metrics.json").write_text(json.dumps(result, indent=1))
-    t = run["time_s"]
+    t = run["time_s"] - (start_time_s or 0.0)
     fig, axes = plt.subplots(3, 1, figsize=(10, 9), sharex=True)
     for i, axis_name in enumerate("xyz"):
         axes[0].plot(t, run["lin_vel"][:, i], label=f"v{axis_name}")
@@ -106,16 +114,18 @@ def write_report(bag: Path, out_dir: Path, title: str = "APC mission") -> dict:
         if run["has_estimate"]:
             axes[2].plot(t, run["health_estimate"][:, i], "--", label=f"{name} estimate")
     axes[2].set_ylabel("thruster health")
-    axes[2].set_xlabel("sim time [s]")
+    axes[2].set_xlabel("mission time [s]" if start_time_s is not None else "sim time [s]")
     axes[2].legend(ncol=4, fontsize=7)
     fig.suptitle(title)
     fig.tight_layout()
     fig.savefig(out_dir / "plot.png", dpi=90)
     plt.close(fig)
     lines = [f"# {title}", "", f"Bag: `{bag}`", "", "| metric | value |", "|---|---|",
-             f"| duration [s] | {result['duration_s']:.1f} |",
-             f"| normalised tracking (r_vel + r_ang) / 4 | {result['tracking']:.3f} |",
-             f"| steady-state velocity RMSE [m/s] | {result['velocity_rmse_steady_mps']:.3f} |"]
+             f"| duration [s] | {result['duration_s']:.1f} |"]
+    if start_time_s is not None:
+        lines.append(f"| mission start (sim time of the reset) [s] | {start_time_s:.2f} |")
+    lines += [f"| normalised tracking (r_vel + r_ang) / 4 | {result['tracking']:.3f} |",
+              f"| steady-state velocity RMSE [m/s] | {result['velocity_rmse_steady_mps']:.3f} |"]
     if "disturbance_mae_settled_n" in result:
         faults = result["fault_detection"]
         lines += [f"| disturbance estimate MAE, settled [N] | {result['disturbance_mae_settled_n']:.2f} |",

@@ -46,12 +46,14 @@ class Stage2Config:
     # DAgger-style aggregation: mini-batches are drawn from the samples of the last this-many
     # iterations (1 = only the batch just collected). Same number of gradient steps either way.
     replay_iterations: int = 1
-    # More faults while the student learns to see them (evaluation keeps the paper's 1 %), and fault
-    # onsets at any step rather than only together with a new disturbance at the 4 s period boundary:
-    # in the evaluation and on the ROS stack a thruster fails at an arbitrary time.
-    # 0.12 per thruster per 4 s: 0.08 identified too few failures, 0.25 raised false alarms above 5 %
-    # (measured on the shipped teacher, policies/README.md).
-    env_overrides: dict = field(default_factory=lambda: {"fault_probability": 0.12, "fault_onset": "any_step"})
+    # More faults while the student learns to see them (evaluation keeps the paper's 1 %), with onsets
+    # at any step rather than only together with a new disturbance at the 4 s period boundary (in the
+    # evaluation and on the ROS stack a thruster fails at an arbitrary time), and faults that recover
+    # (mean 4 s): about 2.7x the onsets of permanent faults at 0.12 for less failed thruster-time.
+    # Measured on the shipped teacher, 13 min each (policies/README.md): permanent 0.12: 62.5 % of
+    # failures identified, 9.05 N; 0.3 + recovery 1.0: 65.5 %, 8.63 N; 0.4 + recovery 1.0: 63.0 %, 9.17 N.
+    env_overrides: dict = field(default_factory=lambda: {"fault_probability": 0.3, "fault_onset": "any_step",
+                                                         "fault_recovery_probability": 1.0})
 
 
 @dataclass
@@ -118,7 +120,7 @@ def make_config(name: str) -> TrainConfig:
         cfg.stage1.env_overrides = {"episode_length_s": 2.0}
         if cfg.stage2 is not None:
             cfg.stage2.num_envs, cfg.stage2.max_iterations, cfg.stage2.steps_per_iteration = 16, 3, 8
-            cfg.stage2.env_overrides = {"episode_length_s": 2.0, "fault_probability": 0.05, "fault_onset": "any_step"}
+            cfg.stage2.env_overrides = {**cfg.stage2.env_overrides, "episode_length_s": 2.0}
         if cfg.teacher_from:
             cfg.teacher_from += "_smoke"
     return cfg
