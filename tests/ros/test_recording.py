@@ -53,7 +53,10 @@ def test_recorder_bag_holds_the_stack_and_the_report_reads_it(stack, bundle_path
             assert len(msg.thrusts_n) == spec.NUM_THRUSTERS
     for topic in TOPICS:
         assert counts.get(topic, 0) >= 20, f"{topic}: {counts.get(topic, 0)} messages in the bag"
-    assert np.all(np.diff(odom_stamps) > 0), "odometry stamps not increasing"
+    # lockstep republishes tick 0 until the controller's first command: equal stamps only there
+    stamps = np.array(odom_stamps)
+    assert np.all(np.diff(stamps) >= 0), "odometry stamps went back"
+    assert np.all(np.diff(stamps[stamps > 0]) > 0), "an odometry tick recorded twice after the start"
     # receive times are on the recorder's sim clock: close to the stamps, not wall time
     assert abs(np.median(np.array(log_times) - np.array(odom_stamps))) < 1.0
 
