@@ -19,7 +19,8 @@ TORQUE_PENALTY: float = 1e-4
 # The paper weighs thruster power (~ thrust^2) without giving a weight; we use the torque weight. At
 # 1e-4 four thrusters at full power cost 1.0 per step, more than the tracking gained by the last
 # 0.2 m/s of a fast command, so policies undershoot fast commands (gain ~0.8); a 10x smaller weight
-# was tried together with canted thrusters (policies/README.md) and did not clearly help.
+# was tried together with canted thrusters (policies/README.md) and did not clearly help; alone
+# (no cant, 2026-12-13) its policy tracked worse.
 THRUST_PENALTY: float = 1e-4
 TARGET_RATE_PENALTY: float = 1e-2
 
