@@ -133,6 +133,12 @@ class MissionDriver(Node):
 REPORT_TOPICS = ("/odom", "/cmd_vel", "/sim/ground_truth", "/apc/actuator_cmd", "/apc/disturbance_estimate")
 
 
+def recorder_has_all(log: Path) -> bool:
+    """Whether recorder_node's log shows a first message on every topic of the report."""
+    text = log.read_text(errors="replace")
+    return all(f"first message on {topic}" in text for topic in REPORT_TOPICS)
+
+
 def spin_until(driver: MissionDriver, condition, what: str, procs: dict, timeout_s: float = 60.0) -> None:
     """Spin the driver until ``condition()`` holds; raise if it does not in time or a node died."""
     deadline = time.monotonic() + timeout_s
@@ -171,9 +177,7 @@ def main() -> int:
         driver = MissionDriver(mission)
         procs["sim"] = start("apc_sim", "sim_node", {"mode": "lockstep", "seed": args.seed}, out / "sim_node.log")
         wait_for_line(out / "sim_node.log", "sim_node started", procs["sim"])
-        recorder_log = out / "recorder.log"
-        spin_until(driver, lambda: all(f"first message on {topic}" in recorder_log.read_text(errors="replace")
-                                       for topic in REPORT_TOPICS),
+        spin_until(driver, lambda: recorder_has_all(out / "recorder.log"),
                    f"the recorder to receive {', '.join(REPORT_TOPICS)}", procs)
         spin_until(driver, lambda: driver.diagnostics.get("cmd_vel_timed_out") == "false",
                    "apc_node to follow the mission's /cmd_vel (its /diagnostics)", procs)

@@ -68,7 +68,8 @@ def main() -> int:
     parser.add_argument("--stage1-minutes", type=float, default=None)
     parser.add_argument("--stage2-minutes", type=float, default=None)
     parser.add_argument("--stage2-fault-probability", type=float, default=None,
-                        help="thruster-fault probability per 4 s while the student learns (default: config, 0.3; faults recover, stage2.env.fault_recovery_probability)")
+                        help="thruster-fault probability per 4 s while the student learns (default: config, "
+                             "0.3; the faults recover, see stage2.env.fault_recovery_probability)")
     parser.add_argument("--stage2-replay", type=int, default=None,
                         help="student batches drawn from the last N iterations' samples (default: config)")
     parser.add_argument("--set", action="append", default=[], metavar="STAGE.FIELD=VALUE",

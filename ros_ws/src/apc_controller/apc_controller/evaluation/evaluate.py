@@ -121,11 +121,13 @@ def evaluate_faults(bundle: PolicyBundle, episodes: int = 50, seed: int = 100, d
     # was working (its ESC feedback = the healthy-rotor thrust, mean |.| over the 1 s after the onset).
     working_n = np.array([np.abs(rec["thrust_feedback"][step:step + FAULT_WINDOW_STEPS, e, thruster]).mean()
                           for e, (step, thruster) in enumerate(schedule)])
-    summary["by_failed_thruster_thrust"] = [
-        {"thrust_n": [low, high], "failures": sum(runs[e]["failures"] for e in np.flatnonzero(band)),
-         "identified": sum(runs[e]["identified"] for e in np.flatnonzero(band))}
-        for low, high in THRUST_BANDS_N
-        for band in [(working_n >= low) & (working_n < (np.inf if high is None else high))]]
+    failures = np.array([r["failures"] for r in runs])
+    identified = np.array([r["identified"] for r in runs])
+    summary["by_failed_thruster_thrust"] = []
+    for low, high in THRUST_BANDS_N:
+        band = (working_n >= low) & (working_n < (np.inf if high is None else high))
+        summary["by_failed_thruster_thrust"].append({"thrust_n": [low, high], "failures": int(failures[band].sum()),
+                                                     "identified": int(identified[band].sum())})
     summary["tracking_with_fault"] = metrics.mean_ci95(
         (metrics.normalised_tracking(rec["r_vel"], rec["r_ang"]) * alive).mean(0))
     return summary
