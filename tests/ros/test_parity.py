@@ -55,7 +55,9 @@ def test_lockstep_nodes_match_the_direct_env(stack, probe, bundle_path):
         wait_for(lambda: probe.cmd_vel_pub.get_subscription_count() > 0, timeout=60,
                  what="apc_node subscribed to the probe's /cmd_vel")
         time.sleep(0.5)
-        stack.sim(seed=SEED, noise_enabled=NOISE, lockstep_timeout_s=2.0)
+        # ... and tick 0 is held until both /odom readers (apc_node, the probe) are matched, however
+        # slow DDS discovery is.
+        stack.sim(seed=SEED, noise_enabled=NOISE, lockstep_timeout_s=2.0, lockstep_wait_for_subscribers=2)
         probe.wait_sim_time(SECONDS + 0.1, timeout=300)
     finally:
         stop.set()

@@ -16,7 +16,8 @@ Modes (parameter ``mode``, read-only):
             step. No command within ``lockstep_timeout_s`` of wall time: step anyway (the watchdog
             below decides what is applied), so a dead controller never deadlocks the simulator.
             Until the first valid command ever arrives (``lockstep_wait_for_first_command``) tick 0
-            is only republished, so an episode starts when the controller is up.
+            is only republished, so an episode starts when the controller is up; with
+            ``lockstep_wait_for_subscribers`` N it is also held until /odom has N matched subscriptions.
   realtime  step on a wall-clock schedule of 50 Hz * ``real_time_factor`` with the latest valid
             command (held).
 
@@ -26,8 +27,8 @@ world-frame force at the trunk centre, or back to the random process). Invalid r
 success=false and a message.
 
 Parameters: mode, real_time_factor, lockstep_timeout_s, lockstep_wait_for_first_command,
-watchdog_timeout_s, disturbance_max_n and fault_probability (the training env's random processes,
-both 0 by default), water_current [m/s, odom], noise_enabled, seed, scenario_file (YAML/JSON with
+lockstep_wait_for_subscribers, watchdog_timeout_s, disturbance_max_n and fault_probability (the
+training env's random processes, both 0 by default), water_current [m/s, odom], noise_enabled, seed, scenario_file (YAML/JSON with
 Scenario.from_dict keys; its random_* flags then decide which random processes run, its scripted
 disturbances and faults play on the episode clock, its commands are not used: commands come from
 /cmd_vel to the controller), water_enabled, publish_ground_truth, executor, and the read-only
@@ -103,6 +104,9 @@ class SimNode(Node):
                                                  high=60.0))
         p("lockstep_wait_for_first_command", True,
           _descriptor("lockstep: hold tick 0 (republished) until the first valid command arrives"))
+        p("lockstep_wait_for_subscribers", 0,
+          _descriptor("lockstep: also hold tick 0 until /odom has this many matched subscriptions (so a "
+                      "recorder or test probe that discovers the simulator late misses no tick)", read_only=True))
         p("watchdog_timeout_s", 0.2, _descriptor("sim time without a valid command before thrust is zeroed",
                                                  low=0.0, high=60.0))
         p("disturbance_max_n", 0.0, _descriptor("random disturbance process: each world axis uniform in "
@@ -412,15 +416,17 @@ class SimNode(Node):
     def _run_lockstep(self, executor) -> None:
         published = time.monotonic()
         waiting_logged = False
+        wait_for_subscribers = self.get_parameter("lockstep_wait_for_subscribers").value
         while running():
             timeout = self._p["lockstep_timeout_s"]
             waited = time.monotonic() - published
-            if self._cmd_for_tick:
+            holding = self.tick == 0 and self.pub_odom.get_subscription_count() < wait_for_subscribers
+            if self._cmd_for_tick and not holding:
                 self.advance()
                 published = time.monotonic()
                 continue
             if waited >= timeout:
-                if self._last_cmd_tick is None and self._p["lockstep_wait_for_first_command"]:
+                if holding or (self._last_cmd_tick is None and self._p["lockstep_wait_for_first_command"]):
                     if not waiting_logged:
                         waiting_logged = True
                         self.get_logger().info("lockstep: waiting for the first /apc/actuator_cmd "
