@@ -140,11 +140,16 @@ def test_config_overrides_set_fields_and_refuse_unknown_names():
     assert cfg.stage2.mini_batches == 6
     assert cfg.stage2.env_overrides["fault_onset"] == "period"
     assert cfg.stage1.env_overrides == {"disturbance_max_n": 80}
+    apply_override(cfg, "stage1.runner.actor.hidden_dims=[128, 128]")
+    assert cfg.stage1.runner["actor"]["hidden_dims"] == [128, 128]
+    assert make_config("apc32").stage1.runner["actor"]["hidden_dims"] == [32, 32]  # not shared
     default = make_config("apc32").stage2.env_overrides
     assert cfg.stage2.env_overrides["fault_probability"] == default["fault_probability"]  # the others stay
     for bad, message in [("stage2.minibatches=6", "no field"), ("stage2.env.fault_onst=period", "fault_onst"),
                          ("stage2.env.fault_onset=sometimes", "fault_onset"), ("stage3.epochs=2", "override must"),
-                         ("stage2.epochs", "override must"), ("stage2.env.noise={}", "nested group")]:
+                         ("stage2.epochs", "override must"), ("stage2.env.noise={}", "nested group"),
+                         ("stage1.runner.actor.hiden_dims=[8]", "no key 'actor.hiden_dims'"),
+                         ("stage2.runner.actor.hidden_dims=[8]", "override must")]:
         with pytest.raises(ValueError, match=message):
             apply_override(cfg, bad)
     with pytest.raises(ValueError, match="has no stage2"):

@@ -132,14 +132,17 @@ def make_env_config(overrides: dict) -> EnvConfig:
 
 
 def apply_override(cfg: TrainConfig, assignment: str) -> None:
-    """Apply one ``STAGE.FIELD=VALUE`` or ``STAGE.env.FIELD=VALUE`` (train.py's ``--set``) to ``cfg`` in
-    place. VALUE is read as JSON, else taken as a string. Raises ValueError on an unknown or invalid name."""
+    """Apply one ``STAGE.FIELD=VALUE``, ``STAGE.env.FIELD=VALUE`` or ``stage1.runner.KEY[.KEY...]=VALUE``
+    (an existing key of rsl-rl's runner dict, e.g. ``stage1.runner.actor.hidden_dims=[128,128]``;
+    train.py's ``--set``) to ``cfg`` in place. VALUE is read as JSON, else taken as a string. Raises
+    ValueError on an unknown or invalid name."""
     key, sep, raw = assignment.partition("=")
     parts = key.strip().split(".")
-    if not sep or len(parts) not in (2, 3) or parts[0] not in ("stage1", "stage2") or (
-            len(parts) == 3 and parts[1] != "env"):
-        raise ValueError(f"override must be stage1.FIELD=VALUE, stage2.FIELD=VALUE or stageN.env.FIELD=VALUE, "
-                         f"got {assignment!r}")
+    runner_path = parts[:2] == ["stage1", "runner"] and len(parts) >= 3
+    if not sep or parts[0] not in ("stage1", "stage2") or not (
+            len(parts) == 2 or (len(parts) == 3 and parts[1] == "env") or runner_path):
+        raise ValueError(f"override must be stage1.FIELD=VALUE, stage2.FIELD=VALUE, stageN.env.FIELD=VALUE or "
+                         f"stage1.runner.KEY...=VALUE, got {assignment!r}")
     try:
         value = json.loads(raw)
     except json.JSONDecodeError:
@@ -147,6 +150,15 @@ def apply_override(cfg: TrainConfig, assignment: str) -> None:
     stage = getattr(cfg, parts[0])
     if stage is None:
         raise ValueError(f"override {assignment!r}: configuration {cfg.name} has no {parts[0]}")
+    if runner_path:
+        node = stage.runner
+        for name in parts[2:-1]:
+            node = node.get(name) if isinstance(node, dict) else None
+        if not isinstance(node, dict) or parts[-1] not in node:
+            raise ValueError(f"override {assignment!r}: the runner configuration has no key "
+                             f"{'.'.join(parts[2:])!r}")
+        node[parts[-1]] = value
+        return
     if len(parts) == 3:
         if dataclasses.is_dataclass(getattr(EnvConfig(), parts[2], None)):
             raise ValueError(f"override {assignment!r}: {parts[2]} is a nested group of EnvConfig, "
