@@ -3,9 +3,12 @@
 
   python scripts/evaluate.py                       # every bundle in policies/, 50 episodes per level
   python scripts/evaluate.py --policies apc32 ppo --episodes 50 --levels 0 50 80
+  python scripts/evaluate.py --teacher runs/apc32/stage1/checkpoint.pt --config apc32 [--set ...]
 
 Writes policies/<name>/evaluation.json, adds "final_metrics" to each manifest, and regenerates
 policies/EVALUATION.md (the tables quoted in policies/README.md).
+--teacher evaluates a stage-1 checkpoint with its teacher encoder on the true privileged vector (before
+any student exists; same protocol) and only prints; --config / --set must match the run's (train.py's).
 """
 
 from __future__ import annotations
@@ -16,8 +19,11 @@ import sys
 import time
 from pathlib import Path
 
-from apc_controller.evaluation.evaluate import THRUST_BANDS_N, compare, evaluate_faults, evaluate_tracking
+from apc_controller.evaluation.evaluate import (THRUST_BANDS_N, TeacherPolicy, compare, evaluate_faults,
+                                                 evaluate_tracking)
+from apc_controller.evaluation.metrics import TRACKING_TERMS
 from apc_controller.learning.bundle import MANIFEST_FILE, PolicyBundle
+from apc_controller.learning.config import KNOWN_CONFIGS, apply_override, make_config
 
 REPO = Path(__file__).resolve().parents[1]
 
@@ -25,6 +31,46 @@ REPO = Path(__file__).resolve().parents[1]
 def _fmt(pair) -> str:
     mean, half = pair
     return f"{mean:.3f} ± {half:.3f}"
+
+
+def tracking_tables(results: dict[str, dict]) -> list[str]:
+    """Markdown rows: per-axis command following, and where the tracking reward is lost."""
+    lines = ["Which commands are followed (steady samples): per body axis the gain of achieved over commanded "
+             "velocity (least squares through 0; 1 = followed, 0 = ignored) and the RMSE [m/s].", "",
+             "| policy | F [N] | gain x | gain y | gain z | RMSE x | RMSE y | RMSE z |", "|---|---|---|---|---|---|---|---|"]
+    for name, result in results.items():
+        for level, r in result["tracking"].items():
+            axes = r["steady_per_axis"]
+            lines.append(f"| {name} | {level} | " + " | ".join(f"{g:.2f}" for g in axes["gain"]) + " | "
+                         + " | ".join(f"{e:.3f}" for e in axes["rmse_mps"]) + " |")
+    lines += ["", "Where the tracking reward is lost: 1 - tracking split into each term's share of (r_vel + r_ang) / 4 "
+              "and the samples after a termination (they sum to 1 - tracking).", "",
+              "| policy | F [N] | 1 - tracking | " + " | ".join(TRACKING_TERMS) + " | terminated |",
+              "|---" * (len(TRACKING_TERMS) + 4) + "|"]
+    for name, result in results.items():
+        for level, r in result["tracking"].items():
+            shares = r["tracking_deficit"]
+            lines.append(f"| {name} | {level} | {1.0 - r['tracking'][0]:.3f} | "
+                         + " | ".join(f"{shares[k]:.3f}" for k in (*TRACKING_TERMS, "terminated")) + " |")
+    return lines
+
+
+def evaluate_teacher(args: argparse.Namespace) -> int:
+    """Print the tracking of one stage-1 checkpoint with the teacher latent (nothing is written)."""
+    cfg = make_config(args.config)
+    for assignment in args.set:
+        apply_override(cfg, assignment)
+    policy = TeacherPolicy(cfg, args.teacher)
+    result = {"tracking": {f"{level:g}": evaluate_tracking(policy, level, args.episodes, args.seed, args.threads)
+                           for level in args.levels}}
+    print(f"# {args.teacher} ({args.config}{', ' + ', '.join(args.set) if args.set else ''}), teacher latent on "
+          f"the true privileged vector, {args.episodes} episodes, seed {args.seed}\n")
+    print("| F [N] | tracking | steady vel. RMSE [m/s] | terminated |\n|---|---|---|---|")
+    for level, r in result["tracking"].items():
+        print(f"| {level} | {_fmt(r['tracking'])} | {_fmt(r['velocity_rmse_steady_mps'])} | "
+              f"{r['terminated_episodes']} |")
+    print("\n" + "\n".join(tracking_tables({"teacher": result})))
+    return 0
 
 
 def main() -> int:
@@ -38,7 +84,18 @@ def main() -> int:
                              "needs more episodes than the tracking runs for a usable confidence interval)")
     parser.add_argument("--seed", type=int, default=1000)
     parser.add_argument("--threads", type=int, default=None)
+    parser.add_argument("--teacher", type=Path, default=None, metavar="CHECKPOINT",
+                        help="a stage-1 checkpoint to evaluate with the teacher latent instead of bundles")
+    parser.add_argument("--config", default="apc32",
+                        help=f"with --teacher: the run's config ({', '.join(KNOWN_CONFIGS)}, each also _smoke)")
+    parser.add_argument("--set", action="append", default=[], metavar="STAGE.FIELD=VALUE",
+                        help="with --teacher: the run's train.py --set overrides (repeatable)")
     args = parser.parse_args()
+    if args.teacher is not None:
+        try:
+            return evaluate_teacher(args)
+        except (ValueError, FileNotFoundError) as error:
+            parser.error(str(error))
 
     names = args.policies or sorted(p.name for p in args.root.iterdir() if (p / MANIFEST_FILE).exists())
     results: dict[str, dict] = {}
@@ -75,14 +132,7 @@ def main() -> int:
                    if "disturbance_mae_n" in r else "-")
             lines.append(f"| {name} | {level} | {_fmt(r['tracking'])} | {_fmt(r['total_reward_per_step'])} | "
                          f"{_fmt(r['velocity_rmse_steady_mps'])} | {mae} | {r['terminated_episodes']} |")
-    lines += ["", "Which commands are followed (steady samples): per body axis the gain of achieved over commanded "
-              "velocity (least squares through 0; 1 = followed, 0 = ignored) and the RMSE [m/s].", "",
-              "| policy | F [N] | gain x | gain y | gain z | RMSE x | RMSE y | RMSE z |", "|---|---|---|---|---|---|---|---|"]
-    for name, result in results.items():
-        for level, r in result["tracking"].items():
-            axes = r["steady_per_axis"]
-            lines.append(f"| {name} | {level} | " + " | ".join(f"{g:.2f}" for g in axes["gain"]) + " | "
-                         + " | ".join(f"{e:.3f}" for e in axes["rmse_mps"]) + " |")
+    lines += [""] + tracking_tables(results)
     lines += ["", "Thruster-fault detection (one thruster fails per episode at a random time in 5-15 s, "
               "F = 50 N): identified = the failed thruster's estimate < 0.5 and all others > 0.5 within 1 s.", "",
               "| policy | failures | identified (95 % CI) | median delay [s] | false-alarm rate | tracking with fault |",

@@ -87,6 +87,21 @@ def test_command_following_gain_and_rmse_per_axis():
     assert masked["rmse_mps"][2] == pytest.approx(0.1)
 
 
+def test_tracking_deficit_splits_the_lost_reward_by_term_and_termination():
+    # one episode, 2 steps: vx commanded 0.5 and not followed, the rest perfect; dead at the second step
+    lin_vel = np.zeros((2, 1, 3))
+    commands = np.array([[[0.5, 0.0, 0.0, 0.0]]] * 2)
+    r_ang = np.ones((2, 1))
+    alive = np.array([[1.0], [0.0]])
+    shares = metrics.tracking_deficit(lin_vel, commands, r_ang, alive)
+    assert shares["vx"] == pytest.approx((1 - math.exp(-0.5)) / 4 / 2)
+    assert shares["vy"] == shares["vz"] == shares["yaw_rate"] == 0.0
+    assert shares["terminated"] == 0.5
+    r_vel = math.exp(-0.5) + 2.0
+    tracking = float(np.mean(metrics.normalised_tracking(np.full((2, 1), r_vel), r_ang) * alive))
+    assert sum(shares.values()) == pytest.approx(1.0 - tracking)
+
+
 def test_disturbance_mae():
     est = np.array([[1.0, 2.0, 3.0], [0.0, 0.0, 0.0]])
     true = np.array([[2.0, 2.0, 1.0], [0.0, 0.0, 6.0]])

@@ -166,3 +166,38 @@ def test_fault_evaluation_splits_failures_by_how_hard_the_thruster_worked(smoke_
     assert sum(b["failures"] for b in bands) == summary["failures"]
     assert sum(b["identified"] for b in bands) == summary["identified"]
     assert all(0 <= b["identified"] <= b["failures"] for b in bands)
+
+
+def test_teacher_evaluation_runs_a_stage1_checkpoint_on_the_true_privileged_vector(smoke_bundles):
+    """evaluate.py --teacher's core: the APC teacher's actions depend on p, PPO's do not; the tracking
+    record has its deficit split."""
+    from apc_controller.evaluation.evaluate import TeacherPolicy, evaluate_tracking
+    from apc_controller.learning.config import make_config
+
+    obs = np.zeros((2, OBS_DIM))
+    privileged = np.zeros((2, PRIVILEGED_DIM))
+    privileged[1, :3] = 1.0  # a 50 N push in env 1 only
+    apc = TeacherPolicy(make_config("apc32_smoke"), smoke_bundles["runs"] / "apc32_smoke" / "stage1" / "checkpoint.pt")
+    actions = apc.controller(2).step(obs, privileged).actions
+    assert actions.shape == (2, 16) and np.isfinite(actions).all()
+    assert not np.allclose(actions[0], actions[1])
+    ppo = TeacherPolicy(make_config("ppo_smoke"), smoke_bundles["runs"] / "ppo_smoke" / "stage1" / "checkpoint.pt")
+    ppo_actions = ppo.controller(2).step(obs, privileged).actions
+    np.testing.assert_allclose(ppo_actions[0], ppo_actions[1])
+    result = evaluate_tracking(apc, 50.0, episodes=2, seed=5, nthread=1)
+    assert 0.0 <= result["tracking"][0] <= 1.0 and "disturbance_mae_n" not in result
+    assert sum(result["tracking_deficit"].values()) == pytest.approx(1.0 - result["tracking"][0], abs=1e-9)
+
+
+def test_evaluate_script_prints_a_teacher_table_and_refuses_an_unknown_config(smoke_bundles):
+    import subprocess
+    import sys
+
+    checkpoint = smoke_bundles["runs"] / "apc32_smoke" / "stage1" / "checkpoint.pt"
+    command = [sys.executable, str(REPO / "scripts" / "evaluate.py"), "--teacher", str(checkpoint),
+               "--episodes", "2", "--levels", "0", "--threads", "1"]
+    result = subprocess.run(command + ["--config", "apc32_smoke"], capture_output=True, text=True, timeout=120)
+    assert result.returncode == 0, result.stderr[-2000:]
+    assert "| 0 | " in result.stdout and "| teacher | 0 |" in result.stdout and "yaw_rate" in result.stdout
+    bad = subprocess.run(command + ["--config", "apc33"], capture_output=True, text=True, timeout=120)
+    assert bad.returncode == 2 and "unknown training configuration 'apc33'" in bad.stderr

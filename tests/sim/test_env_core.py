@@ -1,4 +1,5 @@
 """Batched env: termination, reward eqs. (6)-(10), determinism, observation layout."""
+import dataclasses
 import math
 
 import numpy as np
@@ -216,3 +217,41 @@ def test_noise_on_perturbs_observation_within_table_bounds(make_env):
     assert np.abs(d_jvel).max() <= 1.5 + 1e-4 and np.abs(d_jvel).max() > 1.3
     np.testing.assert_allclose(obs[:, OBS_SLICES["projected_gravity"]],
                                observation.projected_gravity(t.quat_wxyz), atol=1e-6)  # not noised
+
+
+def test_state_restored_into_another_env_continues_identically(make_env):
+    """get_state / set_state carry physics, world processes, faults, commands and the random stream:
+    an env built with another seed continues bit for bit after set_state (exact training resume)."""
+    from apc_sim.env_config import EnvConfig
+
+    cfg = dataclasses.replace(EnvConfig(), fault_probability=0.5, fault_onset="any_step", world_period_s=0.2,
+                              termination_angle_rad=3.0)
+    rng = np.random.default_rng(0)
+    actions = rng.uniform(-1, 1, (60, 3, spec.NUM_ACTIONS))
+    source = make_env(3, cfg, seed=1, scenario=None, level=False)  # all random processes on
+    for a in actions[:30]:
+        source.step(a)
+    copy = make_env(3, cfg, seed=99, scenario=None, level=False)
+    copy.set_state(source.get_state())
+    np.testing.assert_array_equal(copy.obs, source.obs)
+    failed = 0
+    for a in actions[30:]:
+        obs_a, rew_a, _, _, _ = source.step(a)
+        obs_b, rew_b, _, _, _ = copy.step(a)
+        np.testing.assert_array_equal(obs_a, obs_b)
+        np.testing.assert_array_equal(rew_a, rew_b)
+        np.testing.assert_array_equal(source.thrusters.health, copy.thrusters.health)
+        failed += int((source.thrusters.health < 1).sum())
+    assert failed > 0  # the fault process ran
+
+
+def test_state_of_another_batch_size_is_refused_without_change(make_env):
+    small, large = make_env(2), make_env(3)
+    before = large.obs.copy()
+    with pytest.raises(ValueError, match="shape"):
+        large.set_state(small.get_state())
+    state = small.get_state()
+    del state["rng"]
+    with pytest.raises(ValueError, match="incomplete"):
+        small.set_state(state)
+    np.testing.assert_array_equal(large.obs, before)

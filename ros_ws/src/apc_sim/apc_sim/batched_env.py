@@ -12,6 +12,8 @@ One policy step (50 Hz) = 4 physics steps (200 Hz). Per policy step, in this ord
 
 from __future__ import annotations
 
+import copy
+import dataclasses
 import os
 from dataclasses import dataclass
 
@@ -110,6 +112,52 @@ class BatchedAmphibiousEnv:
         self.reset()
 
     # ------------------------------------------------------------------------------------------
+    # Everything that evolves from step to step (the model is rebuilt from the config). Physics state
+    # is MuJoCo's full-physics vector; the random stream is the one numpy Generator all draws use.
+    _STATE_ARRAYS: tuple[str, ...] = (
+        "state", "episode_step", "commands", "disturbance_force_world_n", "disturbance_point_body_m",
+        "disturbance_override", "prev_actions", "joint_targets_rad", "thrust_cmd_n", "obs", "privileged",
+        "_prev_lin_vel_world", "_lin_accel_world", "_sensor_out")
+
+    def get_state(self) -> dict:
+        """A copy of everything that evolves between steps (numpy arrays, plain numbers and the random
+        generator's state). :meth:`set_state` on an env built with the same config, ``num_envs`` and
+        thread count makes it continue exactly as this one would (resumable training)."""
+        state = {name: getattr(self, name).copy() for name in self._STATE_ARRAYS}
+        state["rotor_thrust_n"] = self.thrusters.rotor_thrust_n.copy()
+        state["thruster_health"] = self.thrusters.health.copy()
+        state["readings"] = {k: v.copy() for k, v in dataclasses.asdict(self.readings).items()}
+        state["rng"] = copy.deepcopy(self.rng.bit_generator.state)
+        state["nonfinite_action_count"] = self.nonfinite_action_count
+        return state
+
+    def set_state(self, state: dict) -> None:
+        """Restore :meth:`get_state`'s result; ValueError (and nothing changed) if it does not fit."""
+        try:
+            arrays = {name: np.asarray(state[name]) for name in self._STATE_ARRAYS}
+            arrays["rotor_thrust_n"] = np.asarray(state["rotor_thrust_n"])
+            arrays["thruster_health"] = np.asarray(state["thruster_health"])
+            readings = Readings(**{k: np.asarray(v, float) for k, v in state["readings"].items()})
+            rng_state, nonfinite = state["rng"], int(state["nonfinite_action_count"])
+        except (KeyError, TypeError) as error:
+            raise ValueError(f"env state is incomplete or malformed ({error!r})") from None
+        current = {**{name: getattr(self, name) for name in self._STATE_ARRAYS},
+                   "rotor_thrust_n": self.thrusters.rotor_thrust_n, "thruster_health": self.thrusters.health}
+        for name, value in arrays.items():
+            if value.shape != current[name].shape:
+                raise ValueError(f"env state {name!r} has shape {value.shape}, this env needs "
+                                 f"{current[name].shape} (another num_envs or model?)")
+        rng = np.random.default_rng()
+        try:
+            rng.bit_generator.state = rng_state
+        except (TypeError, ValueError, KeyError) as error:
+            raise ValueError(f"env state has an unusable random-generator state ({error})") from None
+        for name in self._STATE_ARRAYS:
+            setattr(self, name, arrays[name].astype(current[name].dtype, copy=True))
+        self.thrusters.rotor_thrust_n = arrays["rotor_thrust_n"].astype(float, copy=True)
+        self.thrusters.health = arrays["thruster_health"].astype(float, copy=True)
+        self.readings, self.rng, self.nonfinite_action_count = readings, rng, nonfinite
+
     def close(self) -> None:
         """Stop the rollout thread pool."""
         self._rollout.close()

@@ -25,10 +25,15 @@ THRUST_PENALTY: float = 1e-4
 TARGET_RATE_PENALTY: float = 1e-2
 
 
+def velocity_terms_per_axis(base_lin_vel_mps: np.ndarray, commands: np.ndarray) -> np.ndarray:
+    """The three summands of r_vel (6), body x, y, z (..., 3); each in (0, 1]."""
+    return np.exp(-2.0 * (base_lin_vel_mps - commands[..., :3]) ** 2)
+
+
 def tracking_terms(base_lin_vel_mps: np.ndarray, base_ang_vel_radps: np.ndarray,
                    commands: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """r_vel (6) and r_ang (7) from body-frame velocities and commands (vx, vy, vz, yaw rate)."""
-    r_vel = np.exp(-2.0 * (base_lin_vel_mps - commands[..., :3]) ** 2).sum(-1)
+    r_vel = velocity_terms_per_axis(base_lin_vel_mps, commands).sum(-1)
     r_ang = np.exp(-2.0 * (base_ang_vel_radps[..., 2] - commands[..., 3]) ** 2)
     return r_vel, r_ang
 

@@ -73,5 +73,16 @@ class AmphibiousVecEnv(VecEnv):
         rewards = torch.from_numpy((reward_total * self.cfg.reward_scale).astype(np.float32))
         return self.get_observations(), rewards, torch.from_numpy(done), extras
 
+    def get_state(self) -> dict:
+        """The batched env's state plus the running episode sums behind the episode logs."""
+        return {"env": self.env.get_state(), "episode_sums": {k: v.copy() for k, v in self._episode_sums.items()},
+                "episode_tracking": self._episode_tracking.copy()}
+
+    def set_state(self, state: dict) -> None:
+        """Restore :meth:`get_state`'s result (ValueError if it does not fit this env)."""
+        self.env.set_state(state["env"])
+        self._episode_sums = {k: np.asarray(v, float).copy() for k, v in state["episode_sums"].items()}
+        self._episode_tracking = np.asarray(state["episode_tracking"], float).copy()
+
     def close(self) -> None:
         self.env.close()

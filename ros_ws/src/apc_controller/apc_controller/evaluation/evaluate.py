@@ -13,12 +13,20 @@ import dataclasses
 
 import numpy as np
 
+from pathlib import Path
+
+import torch
+from tensordict import TensorDict
+
 from apc_sim import robot_spec as spec
 from apc_sim.batched_env import BatchedAmphibiousEnv
 from apc_sim.env_config import EnvConfig
+from apc_sim.observation import OBS_DIM, PRIVILEGED_DIM
 
 from apc_controller.evaluation import metrics
-from apc_controller.learning.bundle import PolicyBundle
+from apc_controller.learning.bundle import PolicyBundle, PolicyOutput
+from apc_controller.learning.config import TrainConfig
+from apc_controller.learning.runners import load_frozen_actor
 
 
 def _difference_ci95(a: np.ndarray, b: np.ndarray) -> tuple[float, float]:
@@ -28,8 +36,42 @@ def _difference_ci95(a: np.ndarray, b: np.ndarray) -> tuple[float, float]:
     return diff, half
 
 
-def rollout(bundle: PolicyBundle, cfg: EnvConfig, episodes: int, seed: int, nthread: int | None = None,
-            fault_schedule: list[tuple[int, int]] | None = None) -> dict[str, np.ndarray]:
+class TeacherPolicy:
+    """A stage-1 checkpoint with its teacher encoder reading the TRUE privileged vector (disturbance
+    force and thruster health): what the policy reaches before any student exists, so stage-1 runs can
+    be compared without a stage 2. Not deployable (no robot knows p); no predictor, so no estimates.
+    A PPO checkpoint (latent 0) runs on the observation alone."""
+
+    predictor = None
+
+    def __init__(self, cfg: TrainConfig, checkpoint: Path) -> None:
+        dummy = TensorDict({"policy": torch.zeros(1, OBS_DIM), "privileged": torch.zeros(1, PRIVILEGED_DIM)},
+                           batch_size=[1])
+        self.actor = load_frozen_actor(cfg, Path(checkpoint), dummy)
+
+    def controller(self, num_envs: int = 1) -> "TeacherController":
+        return TeacherController(self.actor)
+
+
+class TeacherController:
+    """Step interface of :class:`~apc_controller.learning.bundle.BundleController`, plus the privileged
+    vector (``rollout`` passes it when ``needs_privileged``)."""
+
+    needs_privileged = True
+
+    def __init__(self, actor) -> None:
+        self.actor = actor
+
+    @torch.no_grad()
+    def step(self, obs: np.ndarray, privileged: np.ndarray) -> PolicyOutput:
+        td = TensorDict({"policy": torch.as_tensor(np.asarray(obs, np.float32)),
+                         "privileged": torch.as_tensor(np.asarray(privileged, np.float32))},
+                        batch_size=[len(obs)])
+        return PolicyOutput(self.actor(td).numpy().astype(np.float64), None, None, None)
+
+
+def rollout(bundle: PolicyBundle | TeacherPolicy, cfg: EnvConfig, episodes: int, seed: int,
+            nthread: int | None = None, fault_schedule: list[tuple[int, int]] | None = None) -> dict[str, np.ndarray]:
     """Run one episode per env; returns time-major records. ``fault_schedule[e] = (step, thruster)``."""
     env = BatchedAmphibiousEnv(episodes, cfg, seed=seed, nthread=nthread)
     controller = bundle.controller(episodes)
@@ -46,7 +88,8 @@ def rollout(bundle: PolicyBundle, cfg: EnvConfig, episodes: int, seed: int, nthr
                 for env_id, (fault_step, thruster) in enumerate(fault_schedule):
                     if t == fault_step:
                         env.thrusters.set_health(env_id, thruster, 0.0)
-            out = controller.step(obs)
+            out = (controller.step(obs, env.privileged) if getattr(controller, "needs_privileged", False)
+                   else controller.step(obs))
             rec["commands"][t] = env.commands
             rec["disturbance_world"][t] = env.disturbance_force_world_n
             rec["disturbance_body"][t] = env.disturbance_force_body_n
@@ -67,7 +110,7 @@ def rollout(bundle: PolicyBundle, cfg: EnvConfig, episodes: int, seed: int, nthr
     return rec
 
 
-def evaluate_tracking(bundle: PolicyBundle, disturbance_n: float, episodes: int = 50, seed: int = 0,
+def evaluate_tracking(bundle: PolicyBundle | TeacherPolicy, disturbance_n: float, episodes: int = 50, seed: int = 0,
                       nthread: int | None = None) -> dict:
     """Tracking metrics at one disturbance level; per-episode values for confidence intervals."""
     cfg = dataclasses.replace(EnvConfig(), disturbance_max_n=disturbance_n, fault_probability=0.0)
@@ -87,6 +130,7 @@ def evaluate_tracking(bundle: PolicyBundle, disturbance_n: float, episodes: int 
         "total_reward_per_step": metrics.mean_ci95((rec["r_total"] * alive).mean(0)),
         "velocity_rmse_steady_mps": metrics.mean_ci95(per_episode_rmse[np.isfinite(per_episode_rmse)]),
         "steady_per_axis": metrics.command_following(rec["lin_vel"], rec["commands"][..., :3], steady),
+        "tracking_deficit": metrics.tracking_deficit(rec["lin_vel"], rec["commands"], rec["r_ang"], alive),
         "per_episode_tracking": per_episode_tracking.tolist(),
         "per_episode_rmse": per_episode_rmse.tolist(),
     }

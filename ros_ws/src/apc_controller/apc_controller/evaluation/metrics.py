@@ -10,6 +10,7 @@ import math
 import numpy as np
 
 from apc_sim.reward import normalised_tracking  # the one definition: (r_vel + r_ang) / 4
+from apc_sim.reward import velocity_terms_per_axis
 
 FAULT_THRESHOLD = 0.5
 
@@ -64,6 +65,22 @@ def command_following(lin_vel_mps: np.ndarray, commanded_mps: np.ndarray,
     gain = np.where(power > 0, (achieved * commanded).sum(0) / np.where(power > 0, power, 1.0), math.nan)
     rmse = np.sqrt(((achieved - commanded) ** 2).mean(0))
     return {"gain": gain.tolist(), "rmse_mps": rmse.tolist()}
+
+
+TRACKING_TERMS = ("vx", "vy", "vz", "yaw_rate")
+
+
+def tracking_deficit(lin_vel_mps: np.ndarray, commands: np.ndarray, r_ang: np.ndarray,
+                     alive: np.ndarray) -> dict[str, float]:
+    """Where the normalised tracking reward is lost: 1 - mean(alive x tracking) split into the share of
+    each summand of (r_vel + r_ang) / 4 (vx, vy, vz, yaw_rate) over live samples and ``terminated`` (the
+    samples after a termination, which score 0). The five shares sum to 1 - mean tracking."""
+    alive = np.asarray(alive, float)
+    per_axis = velocity_terms_per_axis(np.asarray(lin_vel_mps), np.asarray(commands))
+    losses = np.concatenate([1.0 - per_axis, (1.0 - np.asarray(r_ang))[..., None]], -1) / 4.0
+    shares = {name: float((losses[..., i] * alive).mean()) for i, name in enumerate(TRACKING_TERMS)}
+    shares["terminated"] = float((1.0 - alive).mean())
+    return shares
 
 
 def disturbance_mae(estimate_n: np.ndarray, true_n: np.ndarray, mask: np.ndarray | None = None) -> float:
@@ -125,5 +142,5 @@ def summarise_fault_runs(runs: list[dict]) -> dict:
             "false_alarm_rate": float(np.mean([r["false_alarm_rate"] for r in runs])) if runs else math.nan}
 
 
-__all__ = ["normalised_tracking", "mean_ci95", "steady_state_mask", "velocity_rmse", "disturbance_mae",
-           "fault_detection", "wilson_ci95", "summarise_fault_runs"]
+__all__ = ["normalised_tracking", "mean_ci95", "steady_state_mask", "velocity_rmse", "command_following",
+           "tracking_deficit", "disturbance_mae", "fault_detection", "wilson_ci95", "summarise_fault_runs"]

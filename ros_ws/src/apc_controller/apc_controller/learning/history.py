@@ -28,6 +28,15 @@ class ObservationHistory:
         self._started[:] = True
         return self.buffer
 
+    def state_dict(self) -> dict:
+        return {"buffer": self.buffer.clone(), "started": self._started.clone()}
+
+    def load_state_dict(self, state: dict) -> None:
+        if state["buffer"].shape != self.buffer.shape:
+            raise ValueError(f"history of shape {tuple(state['buffer'].shape)} does not fit {tuple(self.buffer.shape)}")
+        self.buffer = state["buffer"].clone()
+        self._started = state["started"].clone()
+
     def reset(self, env_mask: torch.Tensor | None = None) -> None:
         """Forget the windows of all envs (or of those in ``env_mask``): their next push fills them."""
         if env_mask is None:

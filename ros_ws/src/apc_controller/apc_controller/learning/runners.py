@@ -2,7 +2,10 @@
 
 Both run in chunks under a wall-time budget, show a tqdm progress bar, log to TensorBoard and write a
 resumable checkpoint after every chunk. Checkpoints hold only tensors and plain numbers and are read
-back with ``torch.load(weights_only=True)``: no code is ever unpickled.
+back with ``torch.load(weights_only=True)``: no code is ever unpickled. A checkpoint also holds the
+environments' state and the random streams (torch's and the env's), so a resumed run continues exactly
+as the uninterrupted run would (same thread count; rsl-rl's console averages over the last episodes
+restart empty).
 """
 
 from __future__ import annotations
@@ -14,6 +17,7 @@ import json
 import time
 from pathlib import Path
 
+import numpy as np
 import torch
 from rsl_rl.runners import OnPolicyRunner
 from rsl_rl.utils import resolve_class
@@ -37,6 +41,39 @@ def build_actor(runner_cfg: dict, obs: TensorDict) -> APCActor:
     return actor_class(obs, runner_cfg["obs_groups"], "actor", spec.NUM_ACTIONS, **actor_cfg)
 
 
+def _tensors(value):
+    """numpy arrays -> tensors, recursively (torch.load(weights_only=True) reads tensors, not arrays)."""
+    if isinstance(value, np.ndarray):
+        return torch.from_numpy(np.ascontiguousarray(value))
+    if isinstance(value, dict):
+        return {k: _tensors(v) for k, v in value.items()}
+    return value
+
+
+def _arrays(value):
+    """Inverse of :func:`_tensors`."""
+    if isinstance(value, torch.Tensor):
+        return value.numpy()
+    if isinstance(value, dict):
+        return {k: _arrays(v) for k, v in value.items()}
+    return value
+
+
+def resume_state(env: AmphibiousVecEnv) -> dict:
+    """What a checkpoint needs beyond the networks for an exact resume: env state and random streams."""
+    return {"env_state": _tensors(env.get_state()), "torch_rng_state": torch.get_rng_state()}
+
+
+def restore_resume_state(env: AmphibiousVecEnv, saved: dict) -> bool:
+    """Restore :func:`resume_state`; False for an older checkpoint without it (the run then goes on
+    from fresh environments, not exactly as the uninterrupted run)."""
+    if "env_state" not in saved:
+        return False
+    env.set_state(_arrays(saved["env_state"]))
+    torch.set_rng_state(saved["torch_rng_state"])
+    return True
+
+
 def safe_load(path: Path) -> dict:
     """Read a checkpoint written by these runners (tensors and plain data only)."""
     return torch.load(path, weights_only=True, map_location="cpu")
@@ -48,12 +85,16 @@ class APCRunner(OnPolicyRunner):
     def save(self, path: str, infos: dict | None = None) -> None:
         saved = self.alg.save()
         saved["iter"] = self.current_learning_iteration
+        saved.update(resume_state(self.env))
         torch.save(saved, path)
 
-    def load_checkpoint(self, path: Path) -> None:
+    def load_checkpoint(self, path: Path) -> bool:
+        """Networks, optimiser, iteration, and (if saved) env state and random streams; returns whether
+        the resume is exact."""
         loaded = safe_load(path)
         self.alg.load(loaded, None, strict=True)
         self.current_learning_iteration = int(loaded["iter"])
+        return restore_resume_state(self.env, loaded)
 
 
 @dataclasses.dataclass
@@ -89,7 +130,8 @@ def train_stage1(cfg: TrainConfig, out_dir: Path, resume: bool = True, nthread: 
         runner = APCRunner(env, runner_cfg, log_dir=str(stage_dir), device="cpu")
     progress = _fresh_progress()
     if resume and checkpoint.exists():
-        runner.load_checkpoint(checkpoint)
+        if not runner.load_checkpoint(checkpoint):
+            print(f"[train] {checkpoint} has no env state (older format): resuming from fresh environments")
         progress = _read_progress(progress_file)
     steps_per_iteration = runner_cfg["num_steps_per_env"] * cfg.stage1.num_envs
     budget_s = cfg.stage1.wall_time_min * 60.0
@@ -214,11 +256,25 @@ def train_stage2(cfg: TrainConfig, teacher_checkpoint: Path, out_dir: Path, resu
     actor = load_frozen_actor(cfg, teacher_checkpoint, obs)
     trainer = StudentTrainer(actor, cfg.latent_dim, s2, s2.num_envs)
     progress = _fresh_progress()
-    if resume and checkpoint.exists():
-        trainer.load_state_dict(safe_load(checkpoint))
-        progress = _read_progress(progress_file)
-    writer = SummaryWriter(log_dir=str(stage_dir), flush_secs=10)
     dones = torch.ones(s2.num_envs, dtype=torch.bool)
+    if resume and checkpoint.exists():
+        loaded = safe_load(checkpoint)
+        trainer.load_state_dict(loaded)
+        if restore_resume_state(env, loaded):
+            trainer.history.load_state_dict(loaded["history"])
+            dones, obs = loaded["dones"], env.get_observations()
+        else:
+            print(f"[train] {checkpoint} has no env state (older format): resuming from fresh environments")
+        progress = _read_progress(progress_file)
+
+    def save() -> None:
+        # The aggregation ring (replay_iterations > 1) is not saved (hundreds of MB of histories): such a
+        # resume starts with an empty ring; with the default 1 it is exact.
+        torch.save({**trainer.state_dict(), **resume_state(env), "history": trainer.history.state_dict(),
+                    "dones": dones}, checkpoint)
+        progress_file.write_text(json.dumps(progress, indent=1))
+
+    writer = SummaryWriter(log_dir=str(stage_dir), flush_secs=10)
     bar = tqdm(total=s2.max_iterations, initial=progress["iterations"], desc=f"{cfg.name} stage 2",
                disable=quiet, unit="it")
     try:
@@ -235,12 +291,10 @@ def train_stage2(cfg: TrainConfig, teacher_checkpoint: Path, out_dir: Path, resu
             writer.add_scalar("stage2/tracking_step", env.last_log.get("/metrics/tracking_step", 0.0),
                               progress["iterations"])
             if progress["iterations"] % 10 == 0 or progress["iterations"] >= s2.max_iterations:
-                torch.save(trainer.state_dict(), checkpoint)
-                progress_file.write_text(json.dumps(progress, indent=1))
+                save()
             bar.update(1)
             bar.set_postfix(force_mae=f"{losses['force_mae_n']:.1f}N", z_l1=f"{losses['latent_l1']:.3f}")
-        torch.save(trainer.state_dict(), checkpoint)
-        progress_file.write_text(json.dumps(progress, indent=1))
+        save()
     finally:
         bar.close()
         writer.close()
