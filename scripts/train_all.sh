@@ -11,14 +11,15 @@ export OMP_NUM_THREADS=1
 T="python scripts/train.py --threads 1 --quiet"
 (
   # stage 1 stops at max_iterations (3000 = 18.4 M env steps, 31.9 min here beside the other lane) or the
-  # budget, whichever comes first; stage 2 gets the rest of the 60 min APC budget
-  $T --config apc32 --stage1-minutes "${APC_STAGE1_MIN:-50}" --stage2-minutes "${APC_STAGE2_MIN:-27.5}" "$@"
-  $T --config apc32_wo_re --stage2-minutes "${APC_WO_RE_STAGE2_MIN:-8}" "$@"
-  $T --config apc16 --stage1-minutes "${APC_ABLATION_STAGE1_MIN:-15}" --stage2-minutes 6 "$@"
+  # budget, whichever comes first; stage 2 runs its 1300 iterations (its learning-rate schedule), 15.6 min
+  # alone, about 27 min beside the other lane, capped at 30 min: within the 60 min APC budget
+  $T --config apc32 --stage1-minutes "${APC_STAGE1_MIN:-50}" "$@"
+  $T --config apc32_wo_re "$@"   # the same 1300-iteration stage 2 without reconstruction
+  $T --config apc16 --stage1-minutes "${APC_ABLATION_STAGE1_MIN:-15}" "$@"   # stage 2: 300 iterations
 ) > runs/lane_a.log 2>&1 &
 (
   $T --config ppo --stage1-minutes "${APC_STAGE1_MIN:-50}" "$@"
-  $T --config apc64 --stage1-minutes "${APC_ABLATION_STAGE1_MIN:-15}" --stage2-minutes 6 "$@"
+  $T --config apc64 --stage1-minutes "${APC_ABLATION_STAGE1_MIN:-15}" "$@"   # stage 2: 300 iterations
 ) > runs/lane_b.log 2>&1 &
 wait
 echo "[train_all] done"

@@ -169,3 +169,18 @@ def test_config_overrides_set_fields_and_refuse_unknown_names():
             apply_override(cfg, bad)
     with pytest.raises(ValueError, match="has no stage2"):
         apply_override(make_config("ppo"), "stage2.epochs=3")
+
+
+def test_stage2_learning_rate_is_constant_or_a_cosine_to_the_final_value():
+    from apc_controller.learning.config import Stage2Config
+    from apc_controller.learning.runners import stage2_learning_rate
+
+    constant = Stage2Config(learning_rate=1e-3, learning_rate_final=None, max_iterations=100)
+    assert stage2_learning_rate(constant, 0) == stage2_learning_rate(constant, 100) == 1e-3
+    decay = Stage2Config(learning_rate=1e-3, learning_rate_final=1e-5, max_iterations=100)
+    assert stage2_learning_rate(decay, 0) == pytest.approx(1e-3)
+    assert stage2_learning_rate(decay, 50) == pytest.approx((1e-3 + 1e-5) / 2)
+    assert stage2_learning_rate(decay, 100) == pytest.approx(1e-5)
+    assert stage2_learning_rate(decay, 150) == pytest.approx(1e-5)  # held after max_iterations
+    rates = [stage2_learning_rate(decay, i) for i in range(101)]
+    assert all(a >= b for a, b in zip(rates, rates[1:]))

@@ -11,10 +11,14 @@ from apc_controller.learning.config import make_config
 from apc_controller.learning.runners import safe_load, train_stage1, train_stage2
 
 
-def _smoke(iterations: int):
+def _smoke(interrupted: bool = False):
+    """4 iterations per stage; ``interrupted``: a wall-time budget that stops each stage after its first
+    iteration (the budget is checked before each one), the rest of the configuration unchanged, as
+    when a run is killed and started again."""
     cfg = make_config("apc32_smoke")
-    cfg.stage1 = dataclasses.replace(cfg.stage1, max_iterations=iterations)
-    cfg.stage2 = dataclasses.replace(cfg.stage2, max_iterations=iterations)
+    budget = {"wall_time_min": 1e-9} if interrupted else {}
+    cfg.stage1 = dataclasses.replace(cfg.stage1, max_iterations=4, **budget)
+    cfg.stage2 = dataclasses.replace(cfg.stage2, max_iterations=4, **budget)
     return cfg
 
 
@@ -28,15 +32,16 @@ def _assert_same_tensors(a: dict, b: dict, keys: tuple[str, ...]) -> None:
 def straight_run(tmp_path_factory):
     """4 iterations of each stage in one go."""
     out = tmp_path_factory.mktemp("straight")
-    stage1 = train_stage1(_smoke(4), out, resume=False, nthread=1, quiet=True)
-    stage2, _ = train_stage2(_smoke(4), stage1.checkpoint, out, resume=False, nthread=1, quiet=True)
+    stage1 = train_stage1(_smoke(), out, resume=False, nthread=1, quiet=True)
+    stage2, _ = train_stage2(_smoke(), stage1.checkpoint, out, resume=False, nthread=1, quiet=True)
     return out, stage1, stage2
 
 
 def test_stage1_resumed_after_an_interruption_equals_the_straight_run(straight_run, tmp_path):
     _, straight, _ = straight_run
-    train_stage1(_smoke(2), tmp_path, resume=False, nthread=1, quiet=True)  # "interrupted" after 2
-    resumed = train_stage1(_smoke(4), tmp_path, resume=True, nthread=1, quiet=True)  # a new process would do this
+    first = train_stage1(_smoke(interrupted=True), tmp_path, resume=False, nthread=1, quiet=True)
+    assert first.iterations == 1
+    resumed = train_stage1(_smoke(), tmp_path, resume=True, nthread=1, quiet=True)  # as a new process would
     assert resumed.iterations == straight.iterations == 4
     a, b = safe_load(straight.checkpoint), safe_load(resumed.checkpoint)
     _assert_same_tensors(a, b, ("actor_state_dict", "critic_state_dict"))
@@ -47,18 +52,20 @@ def test_stage1_resume_without_env_state_diverges(straight_run, tmp_path):
     """The check above can fail: a checkpoint stripped of the env state (the older format) resumes
     from fresh environments and ends elsewhere."""
     _, straight, _ = straight_run
-    first = train_stage1(_smoke(2), tmp_path, resume=False, nthread=1, quiet=True)
+    first = train_stage1(_smoke(interrupted=True), tmp_path, resume=False, nthread=1, quiet=True)
     saved = safe_load(first.checkpoint)
     del saved["env_state"], saved["torch_rng_state"]
     torch.save(saved, first.checkpoint)
-    resumed = train_stage1(_smoke(4), tmp_path, resume=True, nthread=1, quiet=True)
+    resumed = train_stage1(_smoke(), tmp_path, resume=True, nthread=1, quiet=True)
     a, b = safe_load(straight.checkpoint), safe_load(resumed.checkpoint)
     assert any(not torch.equal(t, b["actor_state_dict"][name]) for name, t in a["actor_state_dict"].items())
 
 
 def test_stage2_resumed_after_an_interruption_equals_the_straight_run(straight_run, tmp_path):
     _, stage1, straight = straight_run
-    train_stage2(_smoke(2), stage1.checkpoint, tmp_path, resume=False, nthread=1, quiet=True)
-    resumed, _ = train_stage2(_smoke(4), stage1.checkpoint, tmp_path, resume=True, nthread=1, quiet=True)
+    first, _ = train_stage2(_smoke(interrupted=True), stage1.checkpoint, tmp_path, resume=False, nthread=1,
+                            quiet=True)
+    assert first.iterations == 1
+    resumed, _ = train_stage2(_smoke(), stage1.checkpoint, tmp_path, resume=True, nthread=1, quiet=True)
     assert resumed.iterations == straight.iterations == 4
     _assert_same_tensors(safe_load(straight.checkpoint), safe_load(resumed.checkpoint), ("student", "predictor"))

@@ -31,14 +31,21 @@ class Stage2Config:
     """Student encoder + predictor, eqs. (4)-(5), policy and teacher frozen."""
 
     num_envs: int = 256
-    wall_time_min: float = 10.0
-    max_iterations: int = 2000
+    wall_time_min: float = 30.0  # a cap: the run is max_iterations long (the learning-rate schedule's length)
+    # 1300 x 256 envs x 24 steps = 8.0 M samples: 15.6 min alone on this 2-core machine, about 27 min
+    # beside a second training.
+    max_iterations: int = 1300
     steps_per_iteration: int = 24
     epochs: int = 2
     # 12 mini-batches of 512: three times the optimiser steps of 4 x 1536 at the same cost per sample
     # (8 min on the shipped teacher: force MAE 8.1 N vs 8.8 N at 50 N; policies/README.md).
     mini_batches: int = 12
     learning_rate: float = 1e-3
+    # Cosine decay of both optimisers' learning rate from learning_rate to this at max_iterations (by
+    # iteration: reproducible; set max_iterations to what the budget allows; None = constant). Measured on
+    # the shipped apc32 teacher, 1300 iterations each (policies/README.md): constant 1e-3 gave a force
+    # MAE of 8.42 N at 50 N; decay to 1e-5 6.78 N, with the same fault identification.
+    learning_rate_final: float | None = 1e-5
     alpha: float = 0.2
     beta: float = 0.2
     gamma: float = 0.2
@@ -102,6 +109,8 @@ def make_config(name: str) -> TrainConfig:
         latent = int(base[3:])
         cfg = TrainConfig(name=name, kind="apc", latent_dim=latent)
         cfg.stage1.runner = _runner_cfg(latent)
+        if latent != 32:  # the latent-size ablations get a fraction of apc32's budget (train_all.sh)
+            cfg.stage2.max_iterations, cfg.stage2.wall_time_min = 300, 8.0
     elif base == "ppo":
         cfg = TrainConfig(name=name, kind="ppo", latent_dim=0, stage2=None)
         cfg.stage1.runner = _runner_cfg(0)

@@ -14,6 +14,7 @@ import contextlib
 import copy
 import dataclasses
 import json
+import math
 import time
 from pathlib import Path
 
@@ -28,7 +29,7 @@ from tqdm import tqdm
 from apc_sim import robot_spec as spec
 from apc_sim.vec_env import AmphibiousVecEnv
 
-from apc_controller.learning.config import TrainConfig, make_env_config
+from apc_controller.learning.config import Stage2Config, TrainConfig, make_env_config
 from apc_controller.learning.history import ObservationHistory
 from apc_controller.learning.losses import predictor_loss, student_loss
 from apc_controller.learning.models import APCActor, Predictor, StudentEncoder
@@ -171,6 +172,17 @@ def load_frozen_actor(cfg: TrainConfig, checkpoint: Path, obs: TensorDict) -> AP
     return actor
 
 
+def stage2_learning_rate(cfg: Stage2Config, iteration: int) -> float:
+    """Stage 2's learning rate at ``iteration``: constant, or a cosine from ``learning_rate`` to
+    ``learning_rate_final`` at ``max_iterations``. By iteration, not wall time, so a run (and its
+    resume) is reproducible; the wall-time budget only caps it."""
+    start, final = cfg.learning_rate, cfg.learning_rate_final
+    if final is None:
+        return start
+    progress = min(max(iteration / max(cfg.max_iterations, 1), 0.0), 1.0)
+    return final + 0.5 * (start - final) * (1.0 + math.cos(math.pi * progress))
+
+
 class StudentTrainer:
     """Stage 2: the policy acts on the student's latent while (history, p, z) is collected (DAgger-like)."""
 
@@ -182,6 +194,14 @@ class StudentTrainer:
         self.predictor_optimizer = torch.optim.Adam(self.predictor.parameters(), lr=cfg.learning_rate)
         self.history = ObservationHistory(num_envs)
         self.replay = BatchRing(cfg.replay_iterations)  # DAgger-style aggregation (1 = fresh batch only)
+
+    def set_iteration(self, iteration: int) -> float:
+        """Set both optimisers to :func:`stage2_learning_rate`; returns it."""
+        lr = stage2_learning_rate(self.cfg, iteration)
+        for optimizer in (self.student_optimizer, self.predictor_optimizer):
+            for group in optimizer.param_groups:
+                group["lr"] = lr
+        return lr
 
     @torch.no_grad()
     def collect(self, env: AmphibiousVecEnv, steps: int, obs: TensorDict, dones: torch.Tensor):
@@ -280,8 +300,10 @@ def train_stage2(cfg: TrainConfig, teacher_checkpoint: Path, out_dir: Path, resu
     try:
         while progress["iterations"] < s2.max_iterations and progress["wall_time_s"] < s2.wall_time_min * 60:
             start = time.monotonic()
+            learning_rate = trainer.set_iteration(progress["iterations"])
             histories, privileged, latents, obs, dones = trainer.collect(env, s2.steps_per_iteration, obs, dones)
             losses = trainer.update(*trainer.replay.add(histories, privileged, latents), batch_size=histories.shape[0])
+            losses["learning_rate"] = learning_rate
             progress["iterations"] += 1
             progress["env_steps"] += s2.steps_per_iteration * s2.num_envs
             progress["wall_time_s"] += time.monotonic() - start
