@@ -19,8 +19,9 @@ import sys
 import time
 from pathlib import Path
 
-from apc_controller.evaluation.evaluate import (THRUST_BANDS_N, TeacherPolicy, compare, evaluate_faults,
-                                                 evaluate_tracking)
+from apc_controller.evaluation.evaluate import (SCENARIO_PUSH_ERROR_BAR_N, SCENARIO_VX_MPS,
+                                                 SCENARIO_VX_TOLERANCE_MPS, THRUST_BANDS_N, TeacherPolicy, compare,
+                                                 evaluate_faults, evaluate_scenarios, evaluate_tracking)
 from apc_controller.evaluation.metrics import TRACKING_TERMS
 from apc_controller.learning.bundle import MANIFEST_FILE, PolicyBundle
 from apc_controller.learning.config import KNOWN_CONFIGS, apply_override, make_config
@@ -82,6 +83,8 @@ def main() -> int:
     parser.add_argument("--fault-episodes", type=int, default=200,
                         help="episodes of the fault-detection run (one failure each; a binary outcome, so it "
                              "needs more episodes than the tracking runs for a usable confidence interval)")
+    parser.add_argument("--scenario-episodes", type=int, default=32,
+                        help="episodes per scripted scenario (issue 5's ROS behaviour tests, batched)")
     parser.add_argument("--seed", type=int, default=1000)
     parser.add_argument("--threads", type=int, default=None)
     parser.add_argument("--teacher", type=Path, default=None, metavar="CHECKPOINT",
@@ -106,6 +109,7 @@ def main() -> int:
         for level in args.levels:
             result["tracking"][f"{level:g}"] = evaluate_tracking(bundle, level, args.episodes, args.seed, args.threads)
         result["faults"] = evaluate_faults(bundle, args.fault_episodes, args.seed + 1, 50.0, args.threads)
+        result["scenarios"] = evaluate_scenarios(bundle, args.scenario_episodes, args.seed + 2, args.threads)
         result["eval_wall_time_s"] = time.monotonic() - start
         results[name] = result
         (args.root / name / "evaluation.json").write_text(json.dumps(result, indent=1))
@@ -115,6 +119,7 @@ def main() -> int:
             level: {k: v for k, v in r.items() if not k.startswith("per_episode")}
             for level, r in result["tracking"].items()}
         manifest["final_metrics"]["faults"] = result["faults"]
+        manifest["final_metrics"]["scenarios"] = result["scenarios"]
         manifest_path.write_text(json.dumps(manifest, indent=1))
         print(f"[evaluate] {name}: done in {result['eval_wall_time_s']:.0f} s", flush=True)
 
@@ -152,6 +157,20 @@ def main() -> int:
         if result["faults"]:
             lines.append(f"| {name} | " + " | ".join(
                 f"{b['identified']} / {b['failures']}" for b in result["faults"]["by_failed_thruster_thrust"]) + " |")
+    lines += ["", f"Issue 5's scripted ROS behaviour tests replayed over {args.scenario_episodes} seeded episodes in "
+              f"the batched env (`evaluate_scenarios`): vx {SCENARIO_VX_MPS} m/s commanded from the reset (vx over "
+              "3.0-3.5 s), the same with a held 50 N push along body y from 2 s (estimate error over 1.9-2.1 s "
+              "after), and a controller restart after 1 s without one (vx 3.0-3.5 s after). Mean ± 95 % half-width, "
+              f"worst episode, and the fraction within the tests' bars (±{SCENARIO_VX_TOLERANCE_MPS} m/s, "
+              f"< {SCENARIO_PUSH_ERROR_BAR_N:g} N).", "",
+              "| policy | forward vx [m/s] | within | push estimate error [N] | within | restart vx [m/s] | within |",
+              "|---|---|---|---|---|---|---|"]
+    for name, result in results.items():
+        cells = []
+        for scenario in ("forward", "push", "restart"):
+            r = result["scenarios"].get(scenario)
+            cells += ([f"{_fmt(r['mean'])} (worst {r['worst']:.3f})", f"{r['within_bar']:.0%}"] if r else ["-", "-"])
+        lines.append(f"| {name} | " + " | ".join(cells) + " |")
     if "apc32" in results and "ppo" in results:
         lines += ["", "APC (latent 32) minus PPO, difference of means ± 95 % half-width (Welch):", "",
                   "| F [N] | tracking diff | APC better? | RMSE diff [m/s] | APC better? |", "|---|---|---|---|---|"]

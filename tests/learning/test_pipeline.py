@@ -201,3 +201,15 @@ def test_evaluate_script_prints_a_teacher_table_and_refuses_an_unknown_config(sm
     assert "| 0 | " in result.stdout and "| teacher | 0 |" in result.stdout and "yaw_rate" in result.stdout
     bad = subprocess.run(command + ["--config", "apc33"], capture_output=True, text=True, timeout=120)
     assert bad.returncode == 2 and "unknown training configuration 'apc33'" in bad.stderr
+
+
+def test_scenario_evaluation_replays_the_ros_behaviour_tests(smoke_bundles):
+    from apc_controller.evaluation.evaluate import evaluate_scenarios
+
+    apc = evaluate_scenarios(PolicyBundle(smoke_bundles["apc32"]), episodes=3, seed=4, nthread=1)
+    assert set(apc) == {"forward", "push", "restart"}
+    for r in apc.values():
+        assert r["episodes"] == 3 and 0.0 <= r["within_bar"] <= 1.0 and np.isfinite(r["mean"][0])
+    assert apc["push"]["mean"][0] > 0.0 and apc["push"]["worst"] >= apc["push"]["mean"][0]
+    ppo = evaluate_scenarios(PolicyBundle(smoke_bundles["ppo"]), episodes=3, seed=4, nthread=1)
+    assert set(ppo) == {"forward", "restart"}  # no estimates, no push scenario

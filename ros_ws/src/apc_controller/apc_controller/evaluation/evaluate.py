@@ -18,7 +18,7 @@ from pathlib import Path
 import torch
 from tensordict import TensorDict
 
-from apc_sim import robot_spec as spec
+from apc_sim import observation, robot_spec as spec
 from apc_sim.batched_env import BatchedAmphibiousEnv
 from apc_sim.env_config import EnvConfig
 from apc_sim.observation import OBS_DIM, PRIVILEGED_DIM
@@ -175,6 +175,67 @@ def evaluate_faults(bundle: PolicyBundle, episodes: int = 50, seed: int = 100, d
     summary["tracking_with_fault"] = metrics.mean_ci95(
         (metrics.normalised_tracking(rec["r_vel"], rec["r_ang"]) * alive).mean(0))
     return summary
+
+
+SCENARIO_VX_MPS = 0.5  # issue 5's behaviour tests: forward command, and their bars below
+SCENARIO_VX_TOLERANCE_MPS = 0.1
+SCENARIO_PUSH_N = 50.0
+SCENARIO_PUSH_ERROR_BAR_N = 10.0
+
+
+def evaluate_scenarios(bundle: PolicyBundle, episodes: int = 32, seed: int = 2000,
+                       nthread: int | None = None) -> dict:
+    """Issue 5's scripted ROS behaviour tests (tests/ros/test_behaviour.py) replayed over many seeded
+    episodes in the batched env (noise and thruster lag on, no random disturbances or faults), so a
+    bundle's chance of passing those single runs is measured rather than sampled once:
+
+    - forward: vx 0.5 m/s commanded from the reset; mean body vx over 3.0-3.5 s;
+    - push: same, plus from 2 s a held 50 N world-frame force along the robot's horizontal body y at
+      the trunk centre (``/sim/set_disturbance``); estimate error |estimate - truth| over 1.9-2.1 s after;
+    - restart: same command; at 3 s the controller stops (1 s of zero thrust and nominal joints, as
+      the simulator's watchdog gives), then a fresh controller (empty history); vx over 3.0-3.5 s after.
+    Per scenario: mean ± 95 % half-width, the worst episode, and the fraction within the tests' bar.
+    """
+    cfg = dataclasses.replace(EnvConfig(), disturbance_max_n=0.0, fault_probability=0.0,
+                              command_resample_s=1000.0)
+    steps = {"forward": 200, "push": 250, "restart": 400}
+    result = {}
+    for name, length in steps.items():
+        if name == "push" and bundle.predictor is None:
+            continue
+        env = BatchedAmphibiousEnv(episodes, cfg, seed=seed, nthread=nthread)
+        controller = bundle.controller(episodes)
+        env.set_commands(np.tile([SCENARIO_VX_MPS, 0.0, 0.0, 0.0], (episodes, 1)))
+        obs, samples, t_window = env.obs, [], None
+        try:
+            for t in range(length):
+                if name == "push" and t == 100:
+                    rot = observation.quat_wxyz_to_rotmat(env.state[:, env._qpos][:, 3:7])
+                    lateral = rot[:, :, 1].copy()
+                    lateral[:, 2] = 0.0
+                    env.set_disturbance(SCENARIO_PUSH_N * lateral / np.linalg.norm(lateral, axis=1, keepdims=True))
+                if name == "restart" and 150 <= t < 200:  # controller gone: the watchdog's output
+                    obs, *_ = env.step_commands(spec.NOMINAL_JOINT_POS_RAD, np.zeros(spec.NUM_THRUSTERS))
+                    if t == 199:
+                        controller.reset()
+                    continue
+                out = controller.step(obs)
+                obs, _, _, _, info = env.step(out.actions)
+                if name == "push" and 195 <= t < 205:
+                    samples.append(np.linalg.norm(out.disturbance_force_body_n - env.disturbance_force_body_n, axis=1))
+                elif name != "push" and length - 50 <= t < length - 25:  # 3.0-3.5 s after the (re)start
+                    samples.append(info["base_lin_vel_mps"][:, 0].copy())
+        finally:
+            env.close()
+        per_episode = np.mean(samples, axis=0)
+        if name == "push":
+            within, worst = per_episode < SCENARIO_PUSH_ERROR_BAR_N, float(per_episode.max())
+        else:
+            within = np.abs(per_episode - SCENARIO_VX_MPS) < SCENARIO_VX_TOLERANCE_MPS
+            worst = float(per_episode[np.argmax(np.abs(per_episode - SCENARIO_VX_MPS))])
+        result[name] = {"mean": metrics.mean_ci95(per_episode), "worst": worst,
+                        "within_bar": float(within.mean()), "episodes": episodes}
+    return result
 
 
 def compare(apc: dict, ppo: dict) -> dict:

@@ -50,6 +50,7 @@ class Stage2Config:
     beta: float = 0.2
     gamma: float = 0.2
     reconstruction: bool = True  # False: "w/o Re" (student on the latent loss alone)
+    seed: int | None = None  # stage 2's own seed (student init, env); None = the configuration's seed + 1
     # DAgger-style aggregation: mini-batches are drawn from the samples of the last this-many
     # iterations (1 = only the batch just collected). Same number of gradient steps either way.
     replay_iterations: int = 1

@@ -270,8 +270,9 @@ def train_stage2(cfg: TrainConfig, teacher_checkpoint: Path, out_dir: Path, resu
     stage_dir = out_dir / "stage2"
     stage_dir.mkdir(parents=True, exist_ok=True)
     checkpoint, progress_file = stage_dir / "checkpoint.pt", stage_dir / "progress.json"
-    torch.manual_seed(cfg.seed + 1)
-    env = AmphibiousVecEnv(s2.num_envs, make_env_config(s2.env_overrides), seed=cfg.seed + 1, nthread=nthread)
+    seed = cfg.seed + 1 if s2.seed is None else s2.seed
+    torch.manual_seed(seed)
+    env = AmphibiousVecEnv(s2.num_envs, make_env_config(s2.env_overrides), seed=seed, nthread=nthread)
     obs = env.get_observations()
     actor = load_frozen_actor(cfg, teacher_checkpoint, obs)
     trainer = StudentTrainer(actor, cfg.latent_dim, s2, s2.num_envs)
