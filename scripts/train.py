@@ -6,6 +6,8 @@
   python scripts/train.py --config ppo                  # the PPO (domain randomisation) baseline
   python scripts/train.py --config apc32_wo_re          # stage 2 without reconstruction, apc32's teacher
   python scripts/train.py --config apc32 --smoke        # every stage end to end in well under 2 minutes
+  python scripts/train.py --config apc32 --stage 2 --teacher-bundle policies/apc32 --export /tmp/new
+                                                        # a new student for a shipped policy (no stage 1)
 
 TensorBoard logs and checkpoints go to runs/<config>/ (``tensorboard --logdir runs``).
 """
@@ -23,7 +25,7 @@ from pathlib import Path
 
 import torch
 
-from apc_controller.learning.bundle import export_bundle
+from apc_controller.learning.bundle import BundleError, PolicyBundle, export_bundle
 from apc_controller.learning.config import KNOWN_CONFIGS, apply_override, make_config, make_env_config
 from apc_controller.learning.runners import load_frozen_actor, safe_load, train_stage1, train_stage2
 from apc_controller.learning.models import Predictor, StudentEncoder
@@ -76,6 +78,10 @@ def main() -> int:
                         help="override a config field, e.g. stage2.mini_batches=12 or "
                              "stage2.env.fault_onset=any_step (env.* goes to the stage's EnvConfig overrides; "
                              "VALUE is read as JSON, else as a string); repeatable")
+    parser.add_argument("--teacher-bundle", type=Path, default=None, metavar="DIR",
+                        help="stage 2 and export take the frozen policy + teacher from this policy bundle "
+                             "(e.g. policies/apc32) instead of a stage-1 checkpoint: a new student for a "
+                             "shipped policy")
     parser.add_argument("--seed", type=int, default=None)
     parser.add_argument("--quiet", action="store_true", help="no progress bar")
     args = parser.parse_args()
@@ -107,27 +113,40 @@ def main() -> int:
                     "git_dirty": git_dirty(),
                     "started_utc": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime())}
 
-    if args.stage in ("1", "all") and not cfg.teacher_from:
+    if args.teacher_bundle is not None:
+        if args.stage == "1" or cfg.stage2 is None:
+            parser.error("--teacher-bundle replaces stage 1: use it with --stage 2, export or all of an APC config")
+        try:  # refuse a foreign, tampered or mismatched bundle before any training starts
+            teacher_manifest = PolicyBundle(args.teacher_bundle).manifest
+            load_frozen_actor(cfg, args.teacher_bundle, None)
+        except (BundleError, ValueError) as error:
+            print(f"[train] {error}", file=sys.stderr)
+            return 2
+        record["teacher_bundle"] = {"path": str(args.teacher_bundle),
+                                    "weights_sha256": teacher_manifest["weights_sha256"]}
+        if "stage1" in teacher_manifest:
+            record["stage1"] = teacher_manifest["stage1"]
+    elif args.stage in ("1", "all") and not cfg.teacher_from:
         result = train_stage1(cfg, run_dir, resume=resume, nthread=args.threads, quiet=args.quiet)
         print(f"[train] stage 1: {result.iterations} iterations, {result.env_steps} env steps, "
               f"{result.wall_time_s / 60:.1f} min -> {result.checkpoint}")
-    teacher_checkpoint = teacher_dir / "stage1" / "checkpoint.pt"
+    teacher_source = args.teacher_bundle or teacher_dir / "stage1" / "checkpoint.pt"
     if args.stage in ("2", "all") and cfg.stage2 is not None:
-        if not teacher_checkpoint.exists():
-            print(f"[train] stage 2 needs the stage-1 checkpoint {teacher_checkpoint}: train "
-                  f"{cfg.teacher_from or cfg.name} stage 1 first", file=sys.stderr)
+        if not teacher_source.exists():
+            print(f"[train] stage 2 needs the stage-1 checkpoint {teacher_source}: train "
+                  f"{cfg.teacher_from or cfg.name} stage 1 first (or pass --teacher-bundle)", file=sys.stderr)
             return 2
-        result, _ = train_stage2(cfg, teacher_checkpoint, run_dir, resume=resume, nthread=args.threads,
+        result, _ = train_stage2(cfg, teacher_source, run_dir, resume=resume, nthread=args.threads,
                                  quiet=args.quiet)
         print(f"[train] stage 2: {result.iterations} iterations, {result.env_steps} env steps, "
               f"{result.wall_time_s / 60:.1f} min -> {result.checkpoint}")
 
     if args.stage in ("all", "export"):
         env = AmphibiousVecEnv(1, make_env_config({}))
-        actor = load_frozen_actor(cfg, teacher_checkpoint, env.get_observations())
+        actor = load_frozen_actor(cfg, teacher_source, env.get_observations())
         env.close()
         student = predictor = None
-        for stage in ("1", "2"):
+        for stage in ("2",) if args.teacher_bundle else ("1", "2"):
             progress_file = (teacher_dir if stage == "1" else run_dir) / f"stage{stage}" / "progress.json"
             if progress_file.exists():
                 progress = json.loads(progress_file.read_text())

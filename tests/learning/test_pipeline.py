@@ -213,3 +213,41 @@ def test_scenario_evaluation_replays_the_ros_behaviour_tests(smoke_bundles):
     assert apc["push"]["mean"][0] > 0.0 and apc["push"]["worst"] >= apc["push"]["mean"][0]
     ppo = evaluate_scenarios(PolicyBundle(smoke_bundles["ppo"]), episodes=3, seed=4, nthread=1)
     assert set(ppo) == {"forward", "restart"}  # no estimates, no push scenario
+
+
+def test_a_new_student_trains_for_a_shipped_bundle_and_keeps_its_actor(smoke_bundles, tmp_path):
+    """train.py --teacher-bundle: stage 2 on a bundle's frozen actor; the export carries that actor
+    unchanged and a new student; a bundle of another latent size or with tampered weights is refused
+    before any training (exit 2, nothing written)."""
+    import subprocess
+    import sys
+
+    from safetensors.torch import load_file
+
+    source = smoke_bundles["apc32"]
+    out = tmp_path / "new_student"
+    command = [sys.executable, str(REPO / "scripts" / "train.py"), "--config", "apc32", "--smoke", "--quiet",
+               "--threads", "1", "--runs", str(tmp_path / "runs"), "--seed", "11"]
+    result = subprocess.run(command + ["--teacher-bundle", str(source), "--export", str(out)],
+                            capture_output=True, text=True, timeout=240)
+    assert result.returncode == 0, result.stderr[-2000:]
+    old, new = load_file(str(source / "weights.safetensors")), load_file(str(out / "weights.safetensors"))
+    actor_keys = [k for k in old if k.startswith("actor.")]
+    assert actor_keys and all(torch.equal(old[k], new[k]) for k in actor_keys)
+    assert not torch.equal(old["student.head.weight"], new["student.head.weight"])  # seed 11: a new student
+    manifest = json.loads((out / "manifest.json").read_text())
+    assert manifest["teacher_bundle"]["weights_sha256"] == json.loads((source / "manifest.json").read_text())["weights_sha256"]
+    assert manifest["stage1"]["iterations"] == 3 and manifest["stage2"]["iterations"] == 3
+
+    wrong_size = subprocess.run([*command[:3], "apc16", *command[4:], "--teacher-bundle", str(source),
+                                 "--runs", str(tmp_path / "runs16")], capture_output=True, text=True, timeout=120)
+    assert wrong_size.returncode == 2 and "does not fit configuration apc16_smoke" in wrong_size.stderr
+    assert not (tmp_path / "runs16").exists()
+    tampered = tmp_path / "tampered"
+    shutil.copytree(source, tampered)
+    weights = bytearray((tampered / "weights.safetensors").read_bytes())
+    weights[-1] ^= 0xFF
+    (tampered / "weights.safetensors").write_bytes(bytes(weights))
+    refused = subprocess.run(command + ["--teacher-bundle", str(tampered), "--runs", str(tmp_path / "runs_t")],
+                             capture_output=True, text=True, timeout=120)
+    assert refused.returncode == 2 and "tampered" in refused.stderr and not (tmp_path / "runs_t").exists()

@@ -29,6 +29,7 @@ from tqdm import tqdm
 from apc_sim import robot_spec as spec
 from apc_sim.vec_env import AmphibiousVecEnv
 
+from apc_controller.learning.bundle import PolicyBundle
 from apc_controller.learning.config import Stage2Config, TrainConfig, make_env_config
 from apc_controller.learning.history import ObservationHistory
 from apc_controller.learning.losses import predictor_loss, student_loss
@@ -162,10 +163,24 @@ def train_stage1(cfg: TrainConfig, out_dir: Path, resume: bool = True, nthread: 
                        progress.get("last_log", {}))
 
 
-def load_frozen_actor(cfg: TrainConfig, checkpoint: Path, obs: TensorDict) -> APCActor:
-    """The stage-1 actor (policy + teacher encoder + normaliser), frozen, in eval mode."""
-    actor = build_actor(cfg.stage1.runner, obs)
-    actor.load_state_dict(safe_load(checkpoint)["actor_state_dict"], strict=True)
+def load_frozen_actor(cfg: TrainConfig, source: Path, obs: TensorDict | None) -> APCActor:
+    """The stage-1 actor (policy + teacher encoder + normaliser), frozen, in eval mode.
+
+    ``source`` is a stage-1 checkpoint file, or a policy bundle directory (its weights verified by
+    :class:`PolicyBundle`): a shipped policy's actor is exactly its stage-1 actor, so a student can be
+    retrained for it without the stage-1 run. ValueError when the bundle does not fit ``cfg``.
+    """
+    source = Path(source)
+    if source.is_dir():
+        bundle = PolicyBundle(source)
+        if bundle.latent_dim != cfg.latent_dim or bundle.manifest["actor_cfg"] != cfg.stage1.runner["actor"]:
+            raise ValueError(f"policy bundle {source} (latent {bundle.latent_dim}, actor "
+                             f"{bundle.manifest['actor_cfg']}) does not fit configuration {cfg.name} (latent "
+                             f"{cfg.latent_dim}, actor {cfg.stage1.runner['actor']})")
+        actor = bundle.actor
+    else:
+        actor = build_actor(cfg.stage1.runner, obs)
+        actor.load_state_dict(safe_load(source)["actor_state_dict"], strict=True)
     actor.eval()
     for parameter in actor.parameters():
         parameter.requires_grad_(False)
@@ -263,9 +278,12 @@ class StudentTrainer:
         self.predictor_optimizer.load_state_dict(state["predictor_optimizer"])
 
 
-def train_stage2(cfg: TrainConfig, teacher_checkpoint: Path, out_dir: Path, resume: bool = True,
+def train_stage2(cfg: TrainConfig, teacher_source: Path, out_dir: Path, resume: bool = True,
                  nthread: int | None = None, quiet: bool = False) -> tuple[StageResult, StudentTrainer]:
-    """Student encoder + predictor with the stage-1 policy and teacher frozen."""
+    """Student encoder + predictor with the stage-1 policy and teacher frozen.
+
+    ``teacher_source``: the stage-1 checkpoint or a policy bundle (see :func:`load_frozen_actor`).
+    """
     s2 = cfg.stage2
     stage_dir = out_dir / "stage2"
     stage_dir.mkdir(parents=True, exist_ok=True)
@@ -274,7 +292,7 @@ def train_stage2(cfg: TrainConfig, teacher_checkpoint: Path, out_dir: Path, resu
     torch.manual_seed(seed)
     env = AmphibiousVecEnv(s2.num_envs, make_env_config(s2.env_overrides), seed=seed, nthread=nthread)
     obs = env.get_observations()
-    actor = load_frozen_actor(cfg, teacher_checkpoint, obs)
+    actor = load_frozen_actor(cfg, teacher_source, obs)
     trainer = StudentTrainer(actor, cfg.latent_dim, s2, s2.num_envs)
     progress = _fresh_progress()
     dones = torch.ones(s2.num_envs, dtype=torch.bool)
