@@ -31,9 +31,9 @@ class Stage2Config:
     """Student encoder + predictor, eqs. (4)-(5), policy and teacher frozen."""
 
     num_envs: int = 256
-    wall_time_min: float = 30.0  # a cap: the run is max_iterations long (the learning-rate schedule's length)
-    # 1300 x 256 envs x 24 steps = 8.0 M samples: 15.6 min alone on this 2-core machine, about 27 min
-    # beside a second training.
+    wall_time_min: float = 45.0  # a cap: the run is max_iterations long (the learning-rate schedule's length)
+    # 1300 x 256 envs x 24 steps = 8.0 M samples: 23.2 min alone with --threads 2 on this 2-core machine,
+    # 27-41 min beside a second single-threaded training (34-48 it/min, depending on the day's load).
     max_iterations: int = 1300
     steps_per_iteration: int = 24
     epochs: int = 2
@@ -44,7 +44,7 @@ class Stage2Config:
     # Cosine decay of both optimisers' learning rate from learning_rate to this at max_iterations (by
     # iteration: reproducible; set max_iterations to what the budget allows; None = constant). Measured on
     # the shipped apc32 teacher, 1300 iterations each (policies/README.md): constant 1e-3 gave a force
-    # MAE of 8.42 N at 50 N; decay to 1e-5 6.78 N, with the same fault identification.
+    # MAE of 8.42 N at 50 N; decay to 1e-5 6.48-6.78 N (two seeds), to 1e-4 6.93 N.
     learning_rate_final: float | None = 1e-5
     alpha: float = 0.2
     beta: float = 0.2
@@ -60,9 +60,13 @@ class Stage2Config:
     # (mean 4 s): about 2.7x the onsets of permanent faults at 0.12 for less failed thruster-time.
     # Measured on the shipped teacher, 13 min each (policies/README.md): permanent 0.12: 62.5 % of
     # failures identified, 9.05 N; 0.3 + recovery 1.0: 65.5 %, 8.63 N; 0.4 + recovery 1.0: 63.0 %, 9.17 N.
+    # Disturbances up to 65 N per axis (stage 1 and the evaluation: 50 N): an L1 estimate shrinks
+    # towards the inside of the training box, so a 50 N push on one axis sat at its edge; with the box
+    # at 50 N the decayed students missed a held 50 N lateral push by 10.7-15.8 N (issue 5's bar:
+    # 10 N), at 65 N by 7.0 N, with the lowest mean error over six axis pushes (7.1 N; policies/README.md).
     env_overrides: dict = field(default_factory=lambda: {"fault_probability": 0.3, "fault_onset": "any_step",
-                                                         "fault_recovery_probability": 1.0})
-
+                                                         "fault_recovery_probability": 1.0,
+                                                         "disturbance_max_n": 65.0})
 
 @dataclass
 class TrainConfig:
