@@ -19,7 +19,9 @@ import sys
 import time
 from pathlib import Path
 
-from apc_controller.evaluation.evaluate import (SCENARIO_PUSH_ERROR_BAR_N, SCENARIO_VX_MPS,
+import numpy as np
+
+from apc_controller.evaluation.evaluate import (PUSH_DIRECTIONS, SCENARIO_PUSH_ERROR_BAR_N, SCENARIO_VX_MPS,
                                                  SCENARIO_VX_TOLERANCE_MPS, THRUST_BANDS_N, TeacherPolicy, compare,
                                                  evaluate_faults, evaluate_scenarios, evaluate_tracking)
 from apc_controller.evaluation.metrics import TRACKING_TERMS
@@ -171,6 +173,17 @@ def main() -> int:
             r = result["scenarios"].get(scenario)
             cells += ([f"{_fmt(r['mean'])} (worst {r['worst']:.3f})", f"{r['within_bar']:.0%}"] if r else ["-", "-"])
         lines.append(f"| {name} | " + " | ".join(cells) + " |")
+    lines += ["", "The held 50 N push along each axis (the same scenario; horizontal body x / y, world z): estimate "
+              "error [N] 1.9-2.1 s after onset, mean ± 95 % half-width (an estimator can be good along the "
+              "tested axis only).", "",
+              "| policy | " + " | ".join("+y (ROS test)" if d == "push" else d[len("push_"):] for d in PUSH_DIRECTIONS)
+              + " | mean |",
+              "|---" * (len(PUSH_DIRECTIONS) + 2) + "|"]
+    for name, result in results.items():
+        pushes = [result["scenarios"][d]["mean"] for d in PUSH_DIRECTIONS if d in result["scenarios"]]
+        if pushes:
+            lines.append(f"| {name} | " + " | ".join(_fmt(p) for p in pushes)
+                         + f" | {np.mean([p[0] for p in pushes]):.2f} |")
     if "apc32" in results and "ppo" in results:
         lines += ["", "APC (latent 32) minus PPO, difference of means ± 95 % half-width (Welch):", "",
                   "| F [N] | tracking diff | APC better? | RMSE diff [m/s] | APC better? |", "|---|---|---|---|---|"]

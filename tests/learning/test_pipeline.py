@@ -204,15 +204,34 @@ def test_evaluate_script_prints_a_teacher_table_and_refuses_an_unknown_config(sm
 
 
 def test_scenario_evaluation_replays_the_ros_behaviour_tests(smoke_bundles):
-    from apc_controller.evaluation.evaluate import evaluate_scenarios
+    from apc_controller.evaluation.evaluate import PUSH_DIRECTIONS, evaluate_scenarios
 
     apc = evaluate_scenarios(PolicyBundle(smoke_bundles["apc32"]), episodes=3, seed=4, nthread=1)
-    assert set(apc) == {"forward", "push", "restart"}
+    assert set(apc) == {"forward", "restart", *PUSH_DIRECTIONS}
     for r in apc.values():
         assert r["episodes"] == 3 and 0.0 <= r["within_bar"] <= 1.0 and np.isfinite(r["mean"][0])
     assert apc["push"]["mean"][0] > 0.0 and apc["push"]["worst"] >= apc["push"]["mean"][0]
+    assert len({round(apc[d]["mean"][0], 6) for d in PUSH_DIRECTIONS}) == len(PUSH_DIRECTIONS)  # six pushes
     ppo = evaluate_scenarios(PolicyBundle(smoke_bundles["ppo"]), episodes=3, seed=4, nthread=1)
     assert set(ppo) == {"forward", "restart"}  # no estimates, no push scenario
+
+
+def test_push_directions_are_horizontal_body_axes_or_world_z():
+    from apc_controller.evaluation.evaluate import SCENARIO_PUSH_N, _push_force_world_n
+    from apc_sim.batched_env import BatchedAmphibiousEnv
+
+    env = BatchedAmphibiousEnv(3, seed=3, nthread=1)
+    try:
+        for _ in range(30):  # let the robots yaw and tilt a little
+            env.step(np.random.default_rng(0).uniform(-1, 1, (3, 16)))
+        along_x, along_y = _push_force_world_n(env, 0, 1.0), _push_force_world_n(env, 1, -1.0)
+        np.testing.assert_allclose(np.linalg.norm(along_y, axis=1), SCENARIO_PUSH_N)
+        assert np.all(along_x[:, 2] == 0.0) and np.all(along_y[:, 2] == 0.0)
+        # horizontal projections of body x and y: orthogonal up to the (small) tilt
+        assert np.all(np.abs(np.sum(along_x * along_y, axis=1)) / SCENARIO_PUSH_N**2 < 0.2)
+        np.testing.assert_allclose(_push_force_world_n(env, 2, -1.0), [[0.0, 0.0, -SCENARIO_PUSH_N]] * 3)
+    finally:
+        env.close()
 
 
 def test_a_new_student_trains_for_a_shipped_bundle_and_keeps_its_actor(smoke_bundles, tmp_path):

@@ -183,6 +183,21 @@ SCENARIO_PUSH_N = 50.0
 SCENARIO_PUSH_ERROR_BAR_N = 10.0
 
 
+# The held-push scenario along each axis: (body axis made horizontal, 0 = x, 1 = y; or 2 = world z, sign).
+# "push" is issue 5's test (+y); the others show whether an estimator is good along one axis only.
+PUSH_DIRECTIONS = {"push": (1, 1.0), "push_-y": (1, -1.0), "push_+x": (0, 1.0), "push_-x": (0, -1.0),
+                   "push_+z": (2, 1.0), "push_-z": (2, -1.0)}
+
+
+def _push_force_world_n(env: BatchedAmphibiousEnv, axis: int, sign: float) -> np.ndarray:
+    """SCENARIO_PUSH_N along the robot's horizontal body x / y (axis 0 / 1) or world z (2), per env."""
+    if axis == 2:
+        return np.tile([0.0, 0.0, sign * SCENARIO_PUSH_N], (env.num_envs, 1))
+    direction = observation.quat_wxyz_to_rotmat(env.state[:, env._qpos][:, 3:7])[:, :, axis].copy()
+    direction[:, 2] = 0.0
+    return sign * SCENARIO_PUSH_N * direction / np.linalg.norm(direction, axis=1, keepdims=True)
+
+
 def evaluate_scenarios(bundle: PolicyBundle, episodes: int = 32, seed: int = 2000,
                        nthread: int | None = None) -> dict:
     """Issue 5's scripted ROS behaviour tests (tests/ros/test_behaviour.py) replayed over many seeded
@@ -192,28 +207,27 @@ def evaluate_scenarios(bundle: PolicyBundle, episodes: int = 32, seed: int = 200
     - forward: vx 0.5 m/s commanded from the reset; mean body vx over 3.0-3.5 s;
     - push: same, plus from 2 s a held 50 N world-frame force along the robot's horizontal body y at
       the trunk centre (``/sim/set_disturbance``); estimate error |estimate - truth| over 1.9-2.1 s after;
+      push_-y, push_+x, push_-x, push_+z, push_-z: the same push along the other axes (``PUSH_DIRECTIONS``);
     - restart: same command; at 3 s the controller stops (1 s of zero thrust and nominal joints, as
       the simulator's watchdog gives), then a fresh controller (empty history); vx over 3.0-3.5 s after.
     Per scenario: mean ± 95 % half-width, the worst episode, and the fraction within the tests' bar.
     """
     cfg = dataclasses.replace(EnvConfig(), disturbance_max_n=0.0, fault_probability=0.0,
                               command_resample_s=1000.0)
-    steps = {"forward": 200, "push": 250, "restart": 400}
+    steps = {"forward": 200, **{name: 250 for name in PUSH_DIRECTIONS}, "restart": 400}
     result = {}
     for name, length in steps.items():
-        if name == "push" and bundle.predictor is None:
+        push = PUSH_DIRECTIONS.get(name)
+        if push is not None and bundle.predictor is None:
             continue
         env = BatchedAmphibiousEnv(episodes, cfg, seed=seed, nthread=nthread)
         controller = bundle.controller(episodes)
         env.set_commands(np.tile([SCENARIO_VX_MPS, 0.0, 0.0, 0.0], (episodes, 1)))
-        obs, samples, t_window = env.obs, [], None
+        obs, samples = env.obs, []
         try:
             for t in range(length):
-                if name == "push" and t == 100:
-                    rot = observation.quat_wxyz_to_rotmat(env.state[:, env._qpos][:, 3:7])
-                    lateral = rot[:, :, 1].copy()
-                    lateral[:, 2] = 0.0
-                    env.set_disturbance(SCENARIO_PUSH_N * lateral / np.linalg.norm(lateral, axis=1, keepdims=True))
+                if push is not None and t == 100:
+                    env.set_disturbance(_push_force_world_n(env, *push))
                 if name == "restart" and 150 <= t < 200:  # controller gone: the watchdog's output
                     obs, *_ = env.step_commands(spec.NOMINAL_JOINT_POS_RAD, np.zeros(spec.NUM_THRUSTERS))
                     if t == 199:
@@ -221,14 +235,14 @@ def evaluate_scenarios(bundle: PolicyBundle, episodes: int = 32, seed: int = 200
                     continue
                 out = controller.step(obs)
                 obs, _, _, _, info = env.step(out.actions)
-                if name == "push" and 195 <= t < 205:
+                if push is not None and 195 <= t < 205:
                     samples.append(np.linalg.norm(out.disturbance_force_body_n - env.disturbance_force_body_n, axis=1))
-                elif name != "push" and length - 50 <= t < length - 25:  # 3.0-3.5 s after the (re)start
+                elif push is None and length - 50 <= t < length - 25:  # 3.0-3.5 s after the (re)start
                     samples.append(info["base_lin_vel_mps"][:, 0].copy())
         finally:
             env.close()
         per_episode = np.mean(samples, axis=0)
-        if name == "push":
+        if push is not None:
             within, worst = per_episode < SCENARIO_PUSH_ERROR_BAR_N, float(per_episode.max())
         else:
             within = np.abs(per_episode - SCENARIO_VX_MPS) < SCENARIO_VX_TOLERANCE_MPS

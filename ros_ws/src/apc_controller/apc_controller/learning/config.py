@@ -115,7 +115,7 @@ def make_config(name: str) -> TrainConfig:
         cfg = TrainConfig(name=name, kind="apc", latent_dim=latent)
         cfg.stage1.runner = _runner_cfg(latent)
         if latent != 32:  # the latent-size ablations get a fraction of apc32's budget (train_all.sh)
-            cfg.stage2.max_iterations, cfg.stage2.wall_time_min = 300, 8.0
+            cfg.stage2.max_iterations, cfg.stage2.wall_time_min = 300, 20.0
     elif base == "ppo":
         cfg = TrainConfig(name=name, kind="ppo", latent_dim=0, stage2=None)
         cfg.stage1.runner = _runner_cfg(0)
