@@ -48,7 +48,7 @@ def main() -> int:
         world["fault_probability"] = args.fault_probability
     env = AmphibiousVecEnv(args.envs, make_env_config(world), seed=args.seed, nthread=1)
     obs = env.get_observations()
-    actor = load_frozen_actor(cfg, teacher_dir / "stage1" / "checkpoint.pt", obs)
+    actor = load_frozen_actor(cfg, teacher_dir / "stage1" / "checkpoint.pt")
     state = safe_load(args.runs / cfg.name / "stage2" / "checkpoint.pt")
     student, predictor = StudentEncoder(cfg.latent_dim), Predictor(cfg.latent_dim)
     student.load_state_dict(state["student"])

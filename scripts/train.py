@@ -26,10 +26,9 @@ from pathlib import Path
 import torch
 
 from apc_controller.learning.bundle import BundleError, PolicyBundle, export_bundle
-from apc_controller.learning.config import KNOWN_CONFIGS, apply_override, make_config, make_env_config
+from apc_controller.learning.config import KNOWN_CONFIGS, apply_override, make_config
 from apc_controller.learning.runners import load_frozen_actor, safe_load, train_stage1, train_stage2
 from apc_controller.learning.models import Predictor, StudentEncoder
-from apc_sim.vec_env import AmphibiousVecEnv
 
 REPO = Path(__file__).resolve().parents[1]
 
@@ -118,7 +117,7 @@ def main() -> int:
             parser.error("--teacher-bundle replaces stage 1: use it with --stage 2, export or all of an APC config")
         try:  # refuse a foreign, tampered or mismatched bundle before any training starts
             teacher_manifest = PolicyBundle(args.teacher_bundle).manifest
-            load_frozen_actor(cfg, args.teacher_bundle, None)
+            load_frozen_actor(cfg, args.teacher_bundle)
         except (BundleError, ValueError) as error:
             print(f"[train] {error}", file=sys.stderr)
             return 2
@@ -142,9 +141,7 @@ def main() -> int:
               f"{result.wall_time_s / 60:.1f} min -> {result.checkpoint}")
 
     if args.stage in ("all", "export"):
-        env = AmphibiousVecEnv(1, make_env_config({}))
-        actor = load_frozen_actor(cfg, teacher_source, env.get_observations())
-        env.close()
+        actor = load_frozen_actor(cfg, teacher_source)
         student = predictor = None
         for stage in ("2",) if args.teacher_bundle else ("1", "2"):
             progress_file = (teacher_dir if stage == "1" else run_dir) / f"stage{stage}" / "progress.json"

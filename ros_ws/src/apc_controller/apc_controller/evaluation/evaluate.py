@@ -11,17 +11,15 @@ from __future__ import annotations
 
 import dataclasses
 
-import numpy as np
-
 from pathlib import Path
 
+import numpy as np
 import torch
 from tensordict import TensorDict
 
 from apc_sim import observation, robot_spec as spec
 from apc_sim.batched_env import BatchedAmphibiousEnv
 from apc_sim.env_config import EnvConfig
-from apc_sim.observation import OBS_DIM, PRIVILEGED_DIM
 
 from apc_controller.evaluation import metrics
 from apc_controller.learning.bundle import PolicyBundle, PolicyOutput
@@ -45,9 +43,7 @@ class TeacherPolicy:
     predictor = None
 
     def __init__(self, cfg: TrainConfig, checkpoint: Path) -> None:
-        dummy = TensorDict({"policy": torch.zeros(1, OBS_DIM), "privileged": torch.zeros(1, PRIVILEGED_DIM)},
-                           batch_size=[1])
-        self.actor = load_frozen_actor(cfg, Path(checkpoint), dummy)
+        self.actor = load_frozen_actor(cfg, Path(checkpoint))
 
     def controller(self, num_envs: int = 1) -> "TeacherController":
         return TeacherController(self.actor)

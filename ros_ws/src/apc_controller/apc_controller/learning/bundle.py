@@ -49,7 +49,8 @@ def _sha256(path: Path) -> str:
     return hashlib.sha256(path.read_bytes()).hexdigest()
 
 
-def _dummy_obs() -> TensorDict:
+def dummy_observations() -> TensorDict:
+    """A one-env observation TensorDict of zeros: what building an actor needs (shapes only)."""
     return TensorDict({"policy": torch.zeros(1, OBS_DIM), "privileged": torch.zeros(1, PRIVILEGED_DIM)},
                       batch_size=[1])
 
@@ -110,7 +111,7 @@ class PolicyBundle:
         self.path, self.manifest = path, manifest
         self.kind, self.latent_dim = manifest["kind"], int(manifest["latent_dim"])
         try:
-            self.actor = APCActor(_dummy_obs(), manifest["obs_groups"], "actor", spec.NUM_ACTIONS,
+            self.actor = APCActor(dummy_observations(), manifest["obs_groups"], "actor", spec.NUM_ACTIONS,
                                   **{k: v for k, v in manifest["actor_cfg"].items() if k != "class_name"})
             self.actor.load_state_dict(self._part(tensors, "actor"), strict=True)
             self.student = self.predictor = None

@@ -68,6 +68,7 @@ class Stage2Config:
                                                          "fault_recovery_probability": 1.0,
                                                          "disturbance_max_n": 65.0})
 
+
 @dataclass
 class TrainConfig:
     name: str

@@ -29,7 +29,7 @@ from tqdm import tqdm
 from apc_sim import robot_spec as spec
 from apc_sim.vec_env import AmphibiousVecEnv
 
-from apc_controller.learning.bundle import PolicyBundle
+from apc_controller.learning.bundle import PolicyBundle, dummy_observations
 from apc_controller.learning.config import Stage2Config, TrainConfig, make_env_config
 from apc_controller.learning.history import ObservationHistory
 from apc_controller.learning.losses import predictor_loss, student_loss
@@ -163,7 +163,7 @@ def train_stage1(cfg: TrainConfig, out_dir: Path, resume: bool = True, nthread: 
                        progress.get("last_log", {}))
 
 
-def load_frozen_actor(cfg: TrainConfig, source: Path, obs: TensorDict | None) -> APCActor:
+def load_frozen_actor(cfg: TrainConfig, source: Path) -> APCActor:
     """The stage-1 actor (policy + teacher encoder + normaliser), frozen, in eval mode.
 
     ``source`` is a stage-1 checkpoint file, or a policy bundle directory (its weights verified by
@@ -179,7 +179,7 @@ def load_frozen_actor(cfg: TrainConfig, source: Path, obs: TensorDict | None) ->
                              f"{cfg.latent_dim}, actor {cfg.stage1.runner['actor']})")
         actor = bundle.actor
     else:
-        actor = build_actor(cfg.stage1.runner, obs)
+        actor = build_actor(cfg.stage1.runner, dummy_observations())
         actor.load_state_dict(safe_load(source)["actor_state_dict"], strict=True)
     actor.eval()
     for parameter in actor.parameters():
@@ -292,7 +292,7 @@ def train_stage2(cfg: TrainConfig, teacher_source: Path, out_dir: Path, resume: 
     torch.manual_seed(seed)
     env = AmphibiousVecEnv(s2.num_envs, make_env_config(s2.env_overrides), seed=seed, nthread=nthread)
     obs = env.get_observations()
-    actor = load_frozen_actor(cfg, teacher_source, obs)
+    actor = load_frozen_actor(cfg, teacher_source)
     trainer = StudentTrainer(actor, cfg.latent_dim, s2, s2.num_envs)
     progress = _fresh_progress()
     dones = torch.ones(s2.num_envs, dtype=torch.bool)
