@@ -153,17 +153,24 @@ class Probe:
             time.sleep(1.0 / self._cmd_rate)
 
     # -- services ------------------------------------------------------------------------------
-    def call(self, srv_type, name: str, request, timeout: float = 30.0):
+    def call(self, srv_type, name: str, request, timeout: float = 30.0, resend_s: float = 5.0):
+        """Call a service; re-send the request every ``resend_s`` without an answer. Fast DDS's known
+        service-discovery race (ros2/ros2#1253, rmw_fastrtps#390): wait_for_service can return before the
+        server's response writer has matched this client's response reader, and the server drops the
+        response after 100 ms; seen once in a fresh-clone CI run. Every service called here is idempotent."""
         client = self._clients[name]
         if not client.wait_for_service(timeout_sec=timeout):
             raise AssertionError(f"service {name} not available after {timeout} s")
-        future = client.call_async(request)
         deadline = time.monotonic() + timeout
-        while not future.done():
-            if time.monotonic() > deadline:
+        while True:
+            future, resend_at = client.call_async(request), time.monotonic() + resend_s
+            while not future.done() and time.monotonic() < min(resend_at, deadline):
+                time.sleep(0.01)
+            if future.done():
+                return future.result()
+            client.remove_pending_request(future)
+            if time.monotonic() >= deadline:
                 raise AssertionError(f"service {name} did not answer within {timeout} s")
-            time.sleep(0.01)
-        return future.result()
 
     def close(self) -> None:
         self._stop.set()
