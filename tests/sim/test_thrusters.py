@@ -51,26 +51,29 @@ def test_failed_thruster_gives_no_force_but_nominal_feedback():
 # carried by the hip joints
 def expected_axis(k: int, hip: float, thigh: float) -> np.ndarray:
     """Hand-derived trunk-frame thrust axis of thruster ``k`` for joint offsets from the nominal pose:
-    R_x(hip) R_y(thigh) (cos cant, side sin cant, 0), side = +1 left, -1 right."""
+    R_x(hip) R_y(thigh + pitch) (cos cant, side sin cant, 0), side = +1 left, -1 right."""
     side = 1.0 if spec.LEG_NAMES[k] in ("FL", "RL") else -1.0
     cant = spec.THRUSTER_CANT_OUTWARD_RAD
     x, y, z = math.cos(cant), side * math.sin(cant), 0.0
+    thigh = thigh + spec.THRUSTER_PITCH_DOWN_RAD
     x, z = x * math.cos(thigh) + z * math.sin(thigh), -x * math.sin(thigh) + z * math.cos(thigh)
     y, z = y * math.cos(hip) - z * math.sin(hip), y * math.sin(hip) + z * math.cos(hip)
     return np.array([x, y, z])
 
 
-def test_nominal_thrust_axes_follow_the_cant():
-    """At the nominal pose each axis is the trunk's +x turned outward by the cant (0 = all along +x)."""
+def test_nominal_thrust_axes_follow_the_cant_and_pitch():
+    """At the nominal pose each axis is the trunk's +x turned outward by the cant, then pitched down
+    (both 0 = all along +x)."""
     model = model_builder.build_model()
     data = mujoco.MjData(model)
     data.qpos[:] = model_builder.nominal_qpos(model)
     mujoco.mj_kinematics(model, data)
-    cant = spec.THRUSTER_CANT_OUTWARD_RAD
+    cant, pitch = spec.THRUSTER_CANT_OUTWARD_RAD, spec.THRUSTER_PITCH_DOWN_RAD
     for k, leg in enumerate(spec.LEG_NAMES):
         side = 1.0 if leg in ("FL", "RL") else -1.0
         np.testing.assert_allclose(thruster_axis_world(model, data, k),
-                                   (math.cos(cant), side * math.sin(cant), 0.0), atol=1e-6)
+                                   (math.cos(cant) * math.cos(pitch), side * math.sin(cant),
+                                    -math.cos(cant) * math.sin(pitch)), atol=1e-6)
 
 
 @pytest.mark.parametrize("hip, thigh", [(0.0, 0.0), (0.3, 0.0), (0.0, 0.8), (0.3, 0.8), (-0.3, 0.8)])
@@ -84,7 +87,7 @@ def test_thrust_axis_follows_hip_joints(hip, thigh):
     mujoco.mj_kinematics(model, data)
     for k in range(spec.NUM_THRUSTERS):
         np.testing.assert_allclose(thruster_axis_world(model, data, k), expected_axis(k, hip, thigh), atol=1e-6)
-    if thigh == 0.8 and hip == 0.0 and spec.THRUSTER_CANT_OUTWARD_RAD == 0.0:
+    if thigh == 0.8 and hip == 0.0 and spec.THRUSTER_CANT_OUTWARD_RAD == spec.THRUSTER_PITCH_DOWN_RAD == 0.0:
         np.testing.assert_allclose(expected_axis(0, hip, thigh), (0.697, 0.0, -0.717), atol=5e-4)
 
 

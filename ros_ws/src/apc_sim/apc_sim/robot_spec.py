@@ -64,6 +64,11 @@ THRUSTER_MOUNT_OUTBOARD_M: float = 0.07
 # A 30 deg cant was tried (policies/README.md): vy became controllable, the overall scores did not
 # clearly improve within the 60 min budget. Changing it invalidates every trained policy.
 THRUSTER_CANT_OUTWARD_RAD: float = 0.0
+# Downward pitch of each thrust axis below the trunk's x at the nominal pose (0 = horizontal, the
+# shipped geometry; NOMINAL thigh angle = the axis fixed along the thigh frame's x, as in the throwaway
+# prototype of shared/notes). With a pitch, hip abduction alone turns thrust sideways (first order),
+# so the lateral saddle above goes away, at the price of a downward component at the nominal pose.
+THRUSTER_PITCH_DOWN_RAD: float = 0.0
 
 # ----------------------------------------------------------------------------------------------
 # Geometry and masses (B1 class; total about 50 kg, about 1.1 m long with the legs).
