@@ -94,12 +94,21 @@ class MissionDriver(Node):
             if status.name.startswith("apc_node"):
                 self.diagnostics = {kv.key: kv.value for kv in status.values}
 
-    def call(self, client, request, what: str, timeout_s: float = 30.0):
-        """Call a service and spin until it answers; raise with ``what`` if it does not."""
+    def call(self, client, request, what: str, timeout_s: float = 30.0, resend_s: float = 5.0):
+        """Call a service and spin until it answers; raise with ``what`` if it does not. An unanswered
+        request is sent again every ``resend_s``: Fast DDS can drop the first response while the
+        server's response writer is still matching this client (ros2/ros2#1253, rmw_fastrtps#390);
+        the resets called here are idempotent."""
         if not client.wait_for_service(timeout_sec=timeout_s):
             raise TimeoutError(f"{what}: service not available after {timeout_s} s")
-        future = client.call_async(request)
-        rclpy.spin_until_future_complete(self, future, timeout_sec=timeout_s)
+        deadline = time.monotonic() + timeout_s
+        while True:
+            future = client.call_async(request)
+            rclpy.spin_until_future_complete(self, future, timeout_sec=min(resend_s, deadline - time.monotonic()))
+            if future.done() or time.monotonic() >= deadline:
+                break
+            client.remove_pending_request(future)
+            self.get_logger().warning(f"{what}: no answer after {resend_s} s, sending the request again")
         if not future.done() or not future.result().success:
             raise RuntimeError(f"{what} failed: {future.result() if future.done() else 'no answer'}")
         return future.result()
