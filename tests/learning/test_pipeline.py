@@ -131,12 +131,16 @@ def test_architecture_mismatch_is_refused(smoke_bundles, tmp_path):
         PolicyBundle(bundle)
 
 
-def test_interface_mismatch_is_refused(smoke_bundles, tmp_path):
+@pytest.mark.parametrize("key, value", [("joint_action_scale_rad", 0.25), ("thrust_limits_n", [-40.0, 60.0]),
+                                        ("thruster_geometry", {"cant_outward_rad": 0.5})])
+def test_interface_or_robot_mismatch_is_refused_naming_the_difference(smoke_bundles, tmp_path, key, value):
+    """A bundle trained for another action scaling, thrust limit or thruster layout must not load (it
+    would act on a robot it was not trained for); the error names what differs."""
     bundle = _copy(smoke_bundles["apc32"], tmp_path)
     manifest = json.loads((bundle / "manifest.json").read_text())
-    manifest["interface"]["joint_action_scale_rad"] = 0.25
+    manifest["interface"][key] = value
     (bundle / "manifest.json").write_text(json.dumps(manifest))
-    with pytest.raises(BundleError, match="interface"):
+    with pytest.raises(BundleError, match=f"interface or robot .*differs in: {key}\\)"):
         PolicyBundle(bundle)
 
 

@@ -36,13 +36,27 @@ class BundleError(ValueError):
 
 
 def interface_signature() -> dict:
-    """What a policy depends on in this code: observation layout, action scaling, history length."""
+    """What a policy depends on in this code: observation layout, action scaling, history length, and
+    the robot it acts on (nominal pose, thrust limits, where the thrusters point)."""
     return {"obs_blocks": [list(block) for block in OBS_BLOCKS], "obs_dim": OBS_DIM,
             "privileged_dim": PRIVILEGED_DIM, "history_length": HISTORY_LENGTH,
             "joint_names": list(spec.JOINT_NAMES), "thruster_names": list(spec.THRUSTER_NAMES),
             "thrust_action_scale_n": spec.THRUST_ACTION_SCALE_N,
             "joint_action_scale_rad": spec.JOINT_ACTION_SCALE_RAD,
-            "nominal_joint_pos_rad": spec.NOMINAL_JOINT_POS_RAD.tolist(), "policy_dt_s": spec.POLICY_DT_S}
+            "nominal_joint_pos_rad": spec.NOMINAL_JOINT_POS_RAD.tolist(), "policy_dt_s": spec.POLICY_DT_S,
+            "thrust_limits_n": [spec.THRUST_MIN_N, spec.THRUST_MAX_N],
+            "thruster_geometry": {"cant_outward_rad": spec.THRUSTER_CANT_OUTWARD_RAD,
+                                  "pitch_down_rad": spec.THRUSTER_PITCH_DOWN_RAD,
+                                  "mount_along_thigh_m": spec.THRUSTER_MOUNT_ALONG_THIGH_M,
+                                  "mount_outboard_m": spec.THRUSTER_MOUNT_OUTBOARD_M}}
+
+
+def interface_differences(recorded: object) -> list[str]:
+    """The keys of :func:`interface_signature` in which ``recorded`` (a manifest's "interface") differs."""
+    current = interface_signature()
+    if not isinstance(recorded, dict):
+        return ["(no interface record)"]
+    return sorted(key for key in current.keys() | recorded.keys() if recorded.get(key) != current.get(key))
 
 
 def _sha256(path: Path) -> str:
@@ -101,9 +115,11 @@ class PolicyBundle:
             raise BundleError(f"policy bundle {path}: not an {BUNDLE_FORMAT} bundle (foreign file?)")
         if _sha256(weights_path) != manifest.get("weights_sha256"):
             raise BundleError(f"policy bundle {path}: weights do not match the manifest's SHA-256 (tampered?)")
-        if manifest.get("interface") != interface_signature():
+        differences = interface_differences(manifest.get("interface"))
+        if differences:
             raise BundleError(f"policy bundle {path} was trained for a different observation/action "
-                              f"interface than this code's; retrain or use a matching version")
+                              f"interface or robot than this code's (differs in: {', '.join(differences)}); "
+                              f"retrain or use a matching version")
         try:
             tensors = load_file(str(weights_path))
         except (SafetensorError, OSError) as error:
