@@ -51,11 +51,13 @@ def test_failed_thruster_gives_no_force_but_nominal_feedback():
 # carried by the hip joints
 def expected_axis(k: int, hip: float, thigh: float) -> np.ndarray:
     """Hand-derived trunk-frame thrust axis of thruster ``k`` for joint offsets from the nominal pose:
-    R_x(hip) R_y(thigh + pitch) (cos cant, side sin cant, 0), side = +1 left, -1 right."""
+    R_x(hip) R_y(thigh + pitch) (cos cant, side sin cant, 0), side = +1 left, -1 right, pitch = the
+    thruster's signed downward pitch."""
     side = 1.0 if spec.LEG_NAMES[k] in ("FL", "RL") else -1.0
     cant = spec.THRUSTER_CANT_OUTWARD_RAD
     x, y, z = math.cos(cant), side * math.sin(cant), 0.0
-    thigh = thigh + spec.THRUSTER_PITCH_DOWN_RAD
+    pitch = spec.THRUSTER_PITCH_SIGNS[k] * spec.THRUSTER_PITCH_DOWN_RAD
+    thigh = thigh + pitch
     x, z = x * math.cos(thigh) + z * math.sin(thigh), -x * math.sin(thigh) + z * math.cos(thigh)
     y, z = y * math.cos(hip) - z * math.sin(hip), y * math.sin(hip) + z * math.cos(hip)
     return np.array([x, y, z])
@@ -68,9 +70,10 @@ def test_nominal_thrust_axes_follow_the_cant_and_pitch():
     data = mujoco.MjData(model)
     data.qpos[:] = model_builder.nominal_qpos(model)
     mujoco.mj_kinematics(model, data)
-    cant, pitch = spec.THRUSTER_CANT_OUTWARD_RAD, spec.THRUSTER_PITCH_DOWN_RAD
+    cant = spec.THRUSTER_CANT_OUTWARD_RAD
     for k, leg in enumerate(spec.LEG_NAMES):
         side = 1.0 if leg in ("FL", "RL") else -1.0
+        pitch = spec.THRUSTER_PITCH_SIGNS[k] * spec.THRUSTER_PITCH_DOWN_RAD
         np.testing.assert_allclose(thruster_axis_world(model, data, k),
                                    (math.cos(cant) * math.cos(pitch), side * math.sin(cant),
                                     -math.cos(cant) * math.sin(pitch)), atol=1e-6)

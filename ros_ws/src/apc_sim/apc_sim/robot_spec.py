@@ -69,6 +69,10 @@ THRUSTER_CANT_OUTWARD_RAD: float = 0.0
 # prototype of shared/notes). With a pitch, hip abduction alone turns thrust sideways (first order),
 # so the lateral saddle above goes away, at the price of a downward component at the nominal pose.
 THRUSTER_PITCH_DOWN_RAD: float = 0.0
+# Sign of that pitch per thruster (LEG_NAMES order; +1 down, -1 up). All +1 puts a net downward force
+# on the robot at full forward thrust; the diagonal pattern (+1, -1, -1, +1) cancels the net force
+# and the roll and pitch torques at the nominal pose, as the cant's left/right symmetry does.
+THRUSTER_PITCH_SIGNS: tuple[int, ...] = (1, 1, 1, 1)
 
 # ----------------------------------------------------------------------------------------------
 # Geometry and masses (B1 class; total about 50 kg, about 1.1 m long with the legs).

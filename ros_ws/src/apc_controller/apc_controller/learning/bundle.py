@@ -47,6 +47,7 @@ def interface_signature() -> dict:
             "thrust_limits_n": [spec.THRUST_MIN_N, spec.THRUST_MAX_N],
             "thruster_geometry": {"cant_outward_rad": spec.THRUSTER_CANT_OUTWARD_RAD,
                                   "pitch_down_rad": spec.THRUSTER_PITCH_DOWN_RAD,
+                                  "pitch_signs": list(spec.THRUSTER_PITCH_SIGNS),
                                   "mount_along_thigh_m": spec.THRUSTER_MOUNT_ALONG_THIGH_M,
                                   "mount_outboard_m": spec.THRUSTER_MOUNT_OUTBOARD_M}}
 
