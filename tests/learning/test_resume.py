@@ -11,14 +11,15 @@ from apc_controller.learning.config import make_config
 from apc_controller.learning.runners import safe_load, train_stage1, train_stage2
 
 
-def _smoke(interrupted: bool = False):
+def _smoke(interrupted: bool = False, replay_iterations: int | None = None):
     """4 iterations per stage; ``interrupted``: a wall-time budget that stops each stage after its first
     iteration (the budget is checked before each one), the rest of the configuration unchanged, as
-    when a run is killed and started again."""
+    when a run is killed and started again. ``replay_iterations``: stage 2's aggregation ring."""
     cfg = make_config("apc32_smoke")
     budget = {"wall_time_min": 1e-9} if interrupted else {}
+    replay = {} if replay_iterations is None else {"replay_iterations": replay_iterations}
     cfg.stage1 = dataclasses.replace(cfg.stage1, max_iterations=4, **budget)
-    cfg.stage2 = dataclasses.replace(cfg.stage2, max_iterations=4, **budget)
+    cfg.stage2 = dataclasses.replace(cfg.stage2, max_iterations=4, **budget, **replay)
     return cfg
 
 
@@ -61,11 +62,18 @@ def test_stage1_resume_without_env_state_diverges(straight_run, tmp_path):
     assert any(not torch.equal(t, b["actor_state_dict"][name]) for name, t in a["actor_state_dict"].items())
 
 
-def test_stage2_resumed_after_an_interruption_equals_the_straight_run(straight_run, tmp_path):
+@pytest.mark.parametrize("replay_iterations", [None, 1, 3])
+def test_stage2_resumed_after_an_interruption_equals_the_straight_run(straight_run, tmp_path, replay_iterations):
+    """Also with the aggregation ring (3 slots: the resumed run's mini-batches draw on the batch
+    collected before the interruption, so the ring must come back with the checkpoint)."""
     _, stage1, straight = straight_run
-    first, _ = train_stage2(_smoke(interrupted=True), stage1.checkpoint, tmp_path, resume=False, nthread=1,
-                            quiet=True)
+    if replay_iterations is not None:
+        straight, _ = train_stage2(_smoke(replay_iterations=replay_iterations), stage1.checkpoint,
+                                   tmp_path / "straight", resume=False, nthread=1, quiet=True)
+    first, _ = train_stage2(_smoke(True, replay_iterations), stage1.checkpoint, tmp_path, resume=False,
+                            nthread=1, quiet=True)
     assert first.iterations == 1
-    resumed, _ = train_stage2(_smoke(), stage1.checkpoint, tmp_path, resume=True, nthread=1, quiet=True)
+    resumed, _ = train_stage2(_smoke(replay_iterations=replay_iterations), stage1.checkpoint, tmp_path,
+                              resume=True, nthread=1, quiet=True)
     assert resumed.iterations == straight.iterations == 4
     _assert_same_tensors(safe_load(straight.checkpoint), safe_load(resumed.checkpoint), ("student", "predictor"))

@@ -30,3 +30,18 @@ class BatchRing:
         self._next = (self._next + 1) % self.slots
         self._filled = min(self._filled + 1, self.slots)
         return tuple(store[: self._filled * size] for store in self.store)
+
+    def state_dict(self) -> dict:
+        """The ring's contents and position (for an exact resume; empty with one slot)."""
+        if self.slots == 1 or self.store is None:
+            return {}
+        return {"store": list(self.store), "filled": self._filled, "next": self._next}
+
+    def load_state_dict(self, state: dict) -> None:
+        """Restore :meth:`state_dict` (an empty dict leaves the ring empty)."""
+        if not state:
+            return
+        if len(state["store"][0]) % self.slots:
+            raise ValueError(f"replay ring state of {len(state['store'][0])} samples does not fit {self.slots} slots")
+        self.store = tuple(state["store"])
+        self._filled, self._next = int(state["filled"]), int(state["next"])

@@ -301,16 +301,16 @@ def train_stage2(cfg: TrainConfig, teacher_source: Path, out_dir: Path, resume: 
         trainer.load_state_dict(loaded)
         if restore_resume_state(env, loaded):
             trainer.history.load_state_dict(loaded["history"])
+            trainer.replay.load_state_dict(loaded.get("replay", {}))
             dones, obs = loaded["dones"], env.get_observations()
         else:
             print(f"[train] {checkpoint} has no env state (older format): resuming from fresh environments")
         progress = _read_progress(progress_file)
 
     def save() -> None:
-        # The aggregation ring (replay_iterations > 1) is not saved (hundreds of MB of histories): such a
-        # resume starts with an empty ring; with the default 1 it is exact.
+        # The aggregation ring is saved too (about 70 MB of histories per slot), so a resume is exact.
         torch.save({**trainer.state_dict(), **resume_state(env), "history": trainer.history.state_dict(),
-                    "dones": dones}, checkpoint)
+                    "replay": trainer.replay.state_dict(), "dones": dones}, checkpoint)
         progress_file.write_text(json.dumps(progress, indent=1))
 
     writer = SummaryWriter(log_dir=str(stage_dir), flush_secs=10)
