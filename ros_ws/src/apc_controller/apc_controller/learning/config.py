@@ -53,7 +53,10 @@ class Stage2Config:
     seed: int | None = None  # stage 2's own seed (student init, env); None = the configuration's seed + 1
     # DAgger-style aggregation: mini-batches are drawn from the samples of the last this-many
     # iterations (1 = only the batch just collected). Same number of gradient steps either way.
-    replay_iterations: int = 1
+    # Measured on the shipped apc32 actor, 1300 iterations each (policies/README.md): 1: force MAE
+    # 6.56 N at 50 N, 69 % of failures identified; 4: 6.27 N, 74 %; 8: 6.33 N, 71 % and a held
+    # lateral push estimated 10.7 N off (4: 7.8 N).
+    replay_iterations: int = 4
     # More faults while the student learns to see them (evaluation keeps the paper's 1 %), with onsets
     # at any step rather than only together with a new disturbance at the 4 s period boundary (in the
     # evaluation and on the ROS stack a thruster fails at an arbitrary time), and faults that recover
