@@ -6,7 +6,7 @@
   python scripts/train.py --config ppo                  # the PPO (domain randomisation) baseline
   python scripts/train.py --config apc32_wo_re          # stage 2 without reconstruction, apc32's teacher
   python scripts/train.py --config apc32 --smoke        # every stage end to end in well under 2 minutes
-  python scripts/train.py --config apc32 --stage 2 --teacher-bundle policies/apc32 --export /tmp/new
+  python scripts/train.py --config apc32 --teacher-bundle policies/apc32 --export /tmp/new
                                                         # a new student for a shipped policy (no stage 1)
 
 TensorBoard logs and checkpoints go to runs/<config>/ (``tensorboard --logdir runs``).

@@ -11,9 +11,9 @@ export OMP_NUM_THREADS=1
 T="python scripts/train.py --threads 1 --quiet"
 (
   # stage 1 stops at max_iterations (3000 = 18.4 M env steps, 31.9 min here beside the other lane) or the
-  # budget, whichever comes first; stage 2 runs its 1300 iterations (its learning-rate schedule), 23.2 min
+  # budget, whichever comes first; stage 2 runs its 1300 iterations (its learning-rate schedule), 23.9 min
   # alone with 2 threads, 27-41 min beside the other lane (capped at 45 min): the 60 min APC budget holds
-  # when stage 2 runs alone (31.9 + 23.2 = 55.1 min for the shipped apc32), not always beside a lane
+  # when stage 2 runs alone (31.9 + 23.9 = 55.8 min), not beside a lane (31.7 min for the shipped apc32)
   $T --config apc32 --stage1-minutes "${APC_STAGE1_MIN:-50}" "$@"
   $T --config apc32_wo_re "$@"   # the same 1300-iteration stage 2 without reconstruction
   $T --config apc16 --stage1-minutes "${APC_ABLATION_STAGE1_MIN:-15}" "$@"   # stage 2: 300 iterations

@@ -66,6 +66,9 @@ def test_velocity_rmse_and_steady_state_mask_on_a_hand_made_trajectory():
     commands = np.zeros((8, 1, 4))
     commands[4:, 0, 0] = 1.0  # command changes at t = 2 s
     disturbance = np.zeros((8, 1, 3))
+    disturbance[6:, 0, 1] = 5.0  # and the disturbance at t = 3 s
+    assert metrics.steps_since_change(commands, disturbance)[:, 0].tolist() == [0, 1, 2, 3, 0, 1, 0, 1]
+    disturbance[6:, 0, 1] = 0.0
     mask = metrics.steady_state_mask(commands, disturbance, dt, settle_s=1.0)
     # steps since change: 0 1 2 3 0 1 2 3 -> >= 1 s means >= 2 steps
     assert mask[:, 0].tolist() == [False, False, True, True, False, False, True, True]

@@ -102,9 +102,9 @@ def test_lateral_disturbance_is_estimated(stack, probe, trained_bundle):
 
 @pytest.mark.xfail(strict=False, reason=(
     "known shortfall of the shipped policies/apc32 (see policies/README.md): in the seeded batched-env "
-    "evaluation it identifies 69 % of thruster failures within 1 s (goal: 90 %), and it misses this one: "
+    "evaluation it identifies 74 % of thruster failures within 1 s (goal: 90 %), and it misses this one: "
     "swimming at 0.5 m/s forward the FR thruster gives only about 6 N, so losing it barely changes the "
-    "motion (failures of thrusters giving under 20 N: 1 of 23 identified); the assertion stays as the issue "
+    "motion (failures of thrusters giving under 20 N: 0 of 20 identified); the assertion stays as the issue "
     "states it"))
 def test_thruster_failure_is_detected(stack, probe, trained_bundle):
     t0 = _start(stack, probe, trained_bundle, vx=0.5)

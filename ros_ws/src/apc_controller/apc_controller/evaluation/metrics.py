@@ -26,8 +26,8 @@ def mean_ci95(values: np.ndarray) -> tuple[float, float]:
     return float(values.mean()), float(t * values.std(ddof=1) / math.sqrt(values.size))
 
 
-def steady_state_mask(commands: np.ndarray, disturbance: np.ndarray, dt_s: float, settle_s: float = 1.0) -> np.ndarray:
-    """True for samples at least ``settle_s`` after any change of command or disturbance (T, ...) -> (T, ...).
+def steps_since_change(commands: np.ndarray, disturbance: np.ndarray) -> np.ndarray:
+    """Steps since the last change of command or disturbance (0 at a change and at t = 0), (T, ...) -> (T, ...).
 
     Inputs have time on axis 0 and the vector on the last axis; changes are detected per series.
     """
@@ -39,7 +39,12 @@ def steady_state_mask(commands: np.ndarray, disturbance: np.ndarray, dt_s: float
     for t in range(changed.shape[0]):
         count = np.where(changed[t], 0, count + 1)
         steps_since[t] = count
-    return steps_since * dt_s >= settle_s
+    return steps_since
+
+
+def steady_state_mask(commands: np.ndarray, disturbance: np.ndarray, dt_s: float, settle_s: float = 1.0) -> np.ndarray:
+    """True for samples at least ``settle_s`` after any change of command or disturbance (T, ...) -> (T, ...)."""
+    return steps_since_change(commands, disturbance) * dt_s >= settle_s
 
 
 def velocity_rmse(lin_vel_mps: np.ndarray, commanded_mps: np.ndarray, mask: np.ndarray | None = None) -> float:

@@ -32,7 +32,8 @@ class Stage2Config:
 
     num_envs: int = 256
     wall_time_min: float = 45.0  # a cap: the run is max_iterations long (the learning-rate schedule's length)
-    # 1300 x 256 envs x 24 steps = 8.0 M samples: 23.2 min alone with --threads 2 on this 2-core machine,
+    # 1300 x 256 envs x 24 steps = 8.0 M samples: 23.9 min alone with --threads 2 on this 2-core machine
+    # (54.4 it/min with the 4-iteration aggregation below; 23.2 min without it),
     # 27-41 min beside a second single-threaded training (34-48 it/min, depending on the day's load).
     max_iterations: int = 1300
     steps_per_iteration: int = 24
