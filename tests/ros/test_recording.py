@@ -36,7 +36,7 @@ def test_recorder_bag_holds_the_stack_and_the_report_reads_it(stack, bundle_path
     recorder.wait_for_line(r"first message on /diagnostics", timeout=30)
     time.sleep(3.0)  # lockstep runs faster than real time: several seconds of sim time
     recorder.send_signal(signal.SIGINT)
-    assert recorder.wait(timeout=15) == 0
+    assert recorder.wait(timeout=15) == 0, f"recorder_node did not exit cleanly; its output:\n{recorder.output}"
     assert recorder.wait_for_line(r"wrote \d+ messages", timeout=5)
 
     assert (bag / "metadata.yaml").is_file() and list(bag.glob("*.mcap")), "not a rosbag2 MCAP bag"

@@ -10,15 +10,16 @@ on each topic is logged ("first message on /odom"), so a driver can tell when re
 from __future__ import annotations
 
 import importlib
-import signal
 import sys
 
 import rclpy
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.qos import QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
+from rclpy.signals import SignalHandlerOptions
 
 from apc_controller.bags import BagWriter
+from apc_sim.node_runtime import ignore_signals, install_signal_handlers, running
 
 DEFAULT_TOPICS = {
     "/joint_states": "sensor_msgs/msg/JointState", "/imu": "sensor_msgs/msg/Imu", "/odom": "nav_msgs/msg/Odometry",
@@ -64,33 +65,29 @@ class RecorderNode(Node):
         return record
 
 
-class _Terminate(Exception):
-    pass
-
-
 def main(args: list[str] | None = None) -> int:
-    def on_sigterm(signum, frame):
-        raise _Terminate()
-
-    signal.signal(signal.SIGTERM, on_sigterm)
-    rclpy.init(args=args)
+    # SIGINT and SIGTERM only set a flag (rclpy's handler off), as in sim_node and apc_node: an
+    # exception raised by a signal in the middle of a bag write left the MCAP writer half-way and made
+    # the close fail (exit 1, seen once in a fresh-clone test run).
+    rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
+    install_signal_handlers()
     node = None
     try:
         node = RecorderNode()
-        while rclpy.ok():
+        while running():
             rclpy.spin_once(node, timeout_sec=0.1)
-    except (KeyboardInterrupt, ExternalShutdownException, _Terminate):
+    except ExternalShutdownException:
         pass
     except (ValueError, FileExistsError) as error:
         print(f"recorder_node: {error}", file=sys.stderr)
         return 2
     finally:
+        ignore_signals()
         if node is not None:
             node.bag.close()
             print(f"recorder_node: wrote {node.bag.count} messages", file=sys.stderr)
             node.destroy_node()
-        if rclpy.ok():
-            rclpy.shutdown()
+        rclpy.try_shutdown()
     return 0
 
 
