@@ -31,6 +31,7 @@ from std_srvs.srv import Trigger
 
 from apc_msgs.srv import InjectFault, SetDisturbance
 from apc_controller.evaluation.report import write_report
+from apc_controller.service_calls import call_with_resend
 
 REPO = Path(__file__).resolve().parents[1]
 
@@ -95,23 +96,18 @@ class MissionDriver(Node):
                 self.diagnostics = {kv.key: kv.value for kv in status.values}
 
     def call(self, client, request, what: str, timeout_s: float = 30.0, resend_s: float = 5.0):
-        """Call a service and spin until it answers; raise with ``what`` if it does not. An unanswered
-        request is sent again every ``resend_s``: Fast DDS can drop the first response while the
-        server's response writer is still matching this client (ros2/ros2#1253, rmw_fastrtps#390);
-        the resets called here are idempotent."""
+        """Call a service, spinning until it answers; an unanswered request is sent again every
+        ``resend_s`` (Fast DDS's discovery race, apc_controller.service_calls; the resets called here are
+        idempotent). Raise with ``what`` if it does not answer or reports failure."""
         if not client.wait_for_service(timeout_sec=timeout_s):
             raise TimeoutError(f"{what}: service not available after {timeout_s} s")
-        deadline = time.monotonic() + timeout_s
-        while True:
-            future = client.call_async(request)
-            rclpy.spin_until_future_complete(self, future, timeout_sec=min(resend_s, deadline - time.monotonic()))
-            if future.done() or time.monotonic() >= deadline:
-                break
-            client.remove_pending_request(future)
-            self.get_logger().warning(f"{what}: no answer after {resend_s} s, sending the request again")
-        if not future.done() or not future.result().success:
-            raise RuntimeError(f"{what} failed: {future.result() if future.done() else 'no answer'}")
-        return future.result()
+        response = call_with_resend(
+            client, request, lambda future, seconds: rclpy.spin_until_future_complete(self, future, timeout_sec=seconds),
+            timeout_s, resend_s,
+            on_resend=lambda: self.get_logger().warning(f"{what}: no answer after {resend_s} s, sending it again"))
+        if response is None or not response.success:
+            raise RuntimeError(f"{what} failed: {response if response is not None else 'no answer'}")
+        return response
 
     def begin(self) -> None:
         """Reset the simulator and then the controller; the mission clock starts at the reset."""

@@ -16,6 +16,7 @@ from rclpy.node import Node
 from rclpy.qos import QoSHistoryPolicy, QoSProfile, QoSReliabilityPolicy
 
 from apc_msgs.msg import ActuatorCommand, DisturbanceEstimate, SimGroundTruth, ThrustFeedback
+from apc_controller.service_calls import call_with_resend, poll_future
 from apc_msgs.srv import InjectFault, SetDisturbance
 from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import Twist
@@ -154,23 +155,15 @@ class Probe:
 
     # -- services ------------------------------------------------------------------------------
     def call(self, srv_type, name: str, request, timeout: float = 30.0, resend_s: float = 5.0):
-        """Call a service; re-send the request every ``resend_s`` without an answer. Fast DDS's known
-        service-discovery race (ros2/ros2#1253, rmw_fastrtps#390): wait_for_service can return before the
-        server's response writer has matched this client's response reader, and the server drops the
-        response after 100 ms; seen once in a fresh-clone CI run. Every service called here is idempotent."""
+        """Call a service, re-sending an unanswered request every ``resend_s`` (Fast DDS's discovery
+        race, apc_controller.service_calls); every service called here is idempotent."""
         client = self._clients[name]
         if not client.wait_for_service(timeout_sec=timeout):
             raise AssertionError(f"service {name} not available after {timeout} s")
-        deadline = time.monotonic() + timeout
-        while True:
-            future, resend_at = client.call_async(request), time.monotonic() + resend_s
-            while not future.done() and time.monotonic() < min(resend_at, deadline):
-                time.sleep(0.01)
-            if future.done():
-                return future.result()
-            client.remove_pending_request(future)
-            if time.monotonic() >= deadline:
-                raise AssertionError(f"service {name} did not answer within {timeout} s")
+        response = call_with_resend(client, request, poll_future, timeout, resend_s)
+        if response is None:
+            raise AssertionError(f"service {name} did not answer within {timeout} s")
+        return response
 
     def close(self) -> None:
         self._stop.set()

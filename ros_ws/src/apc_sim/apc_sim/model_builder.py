@@ -23,12 +23,15 @@ SENSOR_JOINT_TORQUE_SLICE = slice(0, spec.NUM_JOINTS)
 _LEG_SIGNS = {"FL": (1, 1), "FR": (1, -1), "RL": (-1, 1), "RR": (-1, -1)}
 
 
-def _site_quat(nominal_thigh_rad: float, side: int, pitch_down_rad: float) -> np.ndarray:
-    """Thruster site orientation in the thigh frame: the outward cant about z, then the downward pitch
-    minus the nominal thigh angle about y (so that at the nominal pose the axis is pitched by exactly
-    ``pitch_down_rad`` below the trunk's x)."""
+def _site_quat(leg: str) -> np.ndarray:
+    """Thruster site orientation in the thigh frame of ``leg``: the outward cant about z, then the
+    leg's signed downward pitch minus the nominal thigh angle about y, so that at the nominal pose the
+    axis is R_y(pitch) (cos cant, +-sin cant, 0) in the trunk frame; it then turns with the hip joints."""
+    k = spec.LEG_NAMES.index(leg)
+    side = _LEG_SIGNS[leg][1]
+    pitch_down = spec.THRUSTER_PITCH_SIGNS[k] * spec.THRUSTER_PITCH_DOWN_RAD
     pitch, cant, quat = np.zeros(4), np.zeros(4), np.zeros(4)
-    mujoco.mju_axisAngle2Quat(pitch, np.array([0.0, 1.0, 0.0]), pitch_down_rad - nominal_thigh_rad)
+    mujoco.mju_axisAngle2Quat(pitch, np.array([0.0, 1.0, 0.0]), pitch_down - spec.NOMINAL_JOINT_POS_RAD[3 * k + 1])
     mujoco.mju_axisAngle2Quat(cant, np.array([0.0, 0.0, 1.0]), side * spec.THRUSTER_CANT_OUTWARD_RAD)
     mujoco.mju_mulQuat(quat, pitch, cant)
     return quat
@@ -41,12 +44,7 @@ def _fmt(values) -> str:
 def _leg_xml(leg: str) -> str:
     sx, sy = _LEG_SIGNS[leg]
     hip_pos = (sx * spec.HIP_OFFSET_M[0], sy * spec.HIP_OFFSET_M[1], 0.0)
-    nominal_thigh = spec.NOMINAL_JOINT_POS_RAD[1]
-    # The thruster's thrust axis (site x) is canted outward by THRUSTER_CANT_OUTWARD_RAD about z, then
-    # rotated by pitch - nominal_thigh about y in the thigh frame, so that at the nominal pose it points
-    # along R_y(pitch) (cos cant, +-sin cant, 0) in the trunk frame; it then turns with the hip joints.
-    pitch_down = spec.THRUSTER_PITCH_SIGNS[spec.LEG_NAMES.index(leg)] * spec.THRUSTER_PITCH_DOWN_RAD
-    site_quat = _site_quat(nominal_thigh, sy, pitch_down)
+    site_quat = _site_quat(leg)  # the thrust axis is the site's x
     site_pos = (0.0, sy * spec.THRUSTER_MOUNT_OUTBOARD_M, -spec.THRUSTER_MOUNT_ALONG_THIGH_M)
     axis = np.zeros(3)  # the thrust axis in the thigh frame, for the thruster's capsule
     mujoco.mju_rotVecQuat(axis, np.array([1.0, 0.0, 0.0]), site_quat)
