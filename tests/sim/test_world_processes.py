@@ -57,6 +57,34 @@ def test_new_disturbance_and_fault_draw_exactly_every_4s(make_env):
     assert sum(len(fault_steps[i]) for i in unreset) > 0  # p = 0.3: some faults did happen
     assert np.all(np.isin(env.thrusters.health, (0.0, 1.0)))  # failed_health = 0
 
+def test_disturbance_period_set_apart_from_the_fault_clock(make_env):
+    """disturbance_period_s = 1 s with the 4 s world period: a new force every 50 steps, faults still
+    drawn only on the 200-step period."""
+    cfg = quiet_cfg(fault_probability=0.3, termination_angle_rad=3.0, disturbance_period_s=1.0)
+    assert cfg.disturbance_period_steps == 50 and cfg.world_period_steps == 200
+    n = 16
+    env = make_env(n, cfg, seed=6, scenario=None)
+    force = env.disturbance_force_world_n.copy()
+    health = env.thrusters.health.copy()
+    new_force_steps, fault_steps = 0, 0
+    for step in range(1, 401):
+        env.step(zeros_action(env))
+        changed = np.any(env.disturbance_force_world_n != force, axis=1)
+        failed = np.any(env.thrusters.health != health, axis=1)
+        assert not np.any(changed & (env.episode_step % 50 != 0)), f"force changed off its period at step {step}"
+        assert np.all(changed[env.episode_step % 50 == 0]), f"no new force at step {step}"
+        assert not np.any(failed & (env.episode_step % 200 != 0)), f"fault drawn off the world period at step {step}"
+        new_force_steps += int(changed.any())
+        fault_steps += int(failed.any())
+        force, health = env.disturbance_force_world_n.copy(), env.thrusters.health.copy()
+    assert new_force_steps >= 8 and fault_steps > 0
+
+
+def test_disturbance_period_is_validated():
+    with pytest.raises(ValueError, match="disturbance_period_s"):
+        quiet_cfg(disturbance_period_s=0.0).validate()
+
+
 
 @pytest.fixture(scope="module")
 def per_step_world():

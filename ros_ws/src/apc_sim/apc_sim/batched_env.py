@@ -282,9 +282,10 @@ class BatchedAmphibiousEnv:
         cfg, step = self.cfg, self.episode_step[ids]
         scripted = self.scenario
         period = ids[step % cfg.world_period_steps == 0]
-        if period.size:
+        new_force = ids[step % cfg.disturbance_period_steps == 0]
+        if new_force.size:
             if scripted is None or scripted.random_disturbances:
-                free = period[~self.disturbance_override[period]]
+                free = new_force[~self.disturbance_override[new_force]]
                 force, point = world.sample_disturbances(self.rng, cfg, free.size)
                 self.disturbance_force_world_n[free] = force
                 self.disturbance_point_body_m[free] = point

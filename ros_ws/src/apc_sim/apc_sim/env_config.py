@@ -47,6 +47,9 @@ class EnvConfig:
     # World processes (Sec. IV-B): every period a new disturbance and a fault draw per thruster.
     world_period_s: float = 4.0
     disturbance_max_n: float = 50.0  # each world axis uniform in [-F, F]
+    # A new disturbance every this many seconds; None = every world period (Table I's setting). Its
+    # own clock lets stage 2 vary how long a force holds without changing the fault process.
+    disturbance_period_s: float | None = None
     # Where the force acts: "random_point" (a random point in the trunk box each period, so it also
     # twists the body like a flow would), or "centre" (trunk centre, no torque).
     disturbance_application: str = "random_point"
@@ -78,6 +81,8 @@ class EnvConfig:
             raise ValueError(f"episode_length_s must be > 0, got {self.episode_length_s}")
         if not self.world_period_s > 0:
             raise ValueError(f"world_period_s must be > 0, got {self.world_period_s}")
+        if self.disturbance_period_s is not None and not self.disturbance_period_s > 0:
+            raise ValueError(f"disturbance_period_s must be > 0 s or None, got {self.disturbance_period_s}")
         if not self.command_resample_s > 0:
             raise ValueError(f"command_resample_s must be > 0, got {self.command_resample_s}")
         if not self.disturbance_max_n >= 0:
@@ -113,6 +118,13 @@ class EnvConfig:
     @property
     def world_period_steps(self) -> int:
         return max(1, int(round(self.world_period_s / spec.POLICY_DT_S)))
+
+    @property
+    def disturbance_period_steps(self) -> int:
+        """Policy steps between new disturbances (the world period unless set apart)."""
+        if self.disturbance_period_s is None:
+            return self.world_period_steps
+        return max(1, int(round(self.disturbance_period_s / spec.POLICY_DT_S)))
 
     @property
     def command_resample_steps(self) -> int:
