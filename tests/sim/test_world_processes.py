@@ -83,6 +83,26 @@ def test_disturbance_period_set_apart_from_the_fault_clock(make_env):
 def test_disturbance_period_is_validated():
     with pytest.raises(ValueError, match="disturbance_period_s"):
         quiet_cfg(disturbance_period_s=0.0).validate()
+    with pytest.raises(ValueError, match="disturbance_onset"):
+        quiet_cfg(disturbance_onset="sometimes").validate()
+
+
+def test_disturbance_onset_any_step_gives_random_holds_of_the_period_mean(make_env):
+    """disturbance_onset="any_step": new forces at random steps, on average one per period (0.5 s here)."""
+    cfg = quiet_cfg(termination_angle_rad=3.0, disturbance_period_s=0.5, disturbance_onset="any_step")
+    n, steps = 32, 400
+    env = make_env(n, cfg, seed=7, scenario=None)
+    force = env.disturbance_force_world_n.copy()
+    changes, off_grid = 0, 0
+    for _ in range(steps):
+        env.step(zeros_action(env))
+        changed = np.any(env.disturbance_force_world_n != force, axis=1) & (env.episode_step > 0)
+        changes += int(changed.sum())
+        off_grid += int((changed & (env.episode_step % 25 != 0)).sum())
+        force = env.disturbance_force_world_n.copy()
+    expected = n * steps / 25  # 512 new forces
+    assert abs(changes - expected) < 4 * np.sqrt(expected)
+    assert off_grid > 0.8 * changes  # not tied to the 25-step grid
 
 
 

@@ -50,6 +50,9 @@ class EnvConfig:
     # A new disturbance every this many seconds; None = every world period (Table I's setting). Its
     # own clock lets stage 2 vary how long a force holds without changing the fault process.
     disturbance_period_s: float | None = None
+    # "period": a new force exactly every disturbance period; "any_step": at any policy step with
+    # hazard 1 / period steps (Poisson, holds of random length with that mean), like fault_onset.
+    disturbance_onset: str = "period"
     # Where the force acts: "random_point" (a random point in the trunk box each period, so it also
     # twists the body like a flow would), or "centre" (trunk centre, no torque).
     disturbance_application: str = "random_point"
@@ -83,6 +86,8 @@ class EnvConfig:
             raise ValueError(f"world_period_s must be > 0, got {self.world_period_s}")
         if self.disturbance_period_s is not None and not self.disturbance_period_s > 0:
             raise ValueError(f"disturbance_period_s must be > 0 s or None, got {self.disturbance_period_s}")
+        if self.disturbance_onset not in ("period", "any_step"):
+            raise ValueError(f"disturbance_onset must be 'period' or 'any_step', got {self.disturbance_onset!r}")
         if not self.command_resample_s > 0:
             raise ValueError(f"command_resample_s must be > 0, got {self.command_resample_s}")
         if not self.disturbance_max_n >= 0:
