@@ -282,10 +282,7 @@ class BatchedAmphibiousEnv:
         cfg, step = self.cfg, self.episode_step[ids]
         scripted = self.scenario
         period = ids[step % cfg.world_period_steps == 0]
-        if cfg.disturbance_onset == "any_step":  # the episode's first force at step 0, then random holds
-            new_force = ids[(step == 0) | (self.rng.random(ids.size) < 1.0 / cfg.disturbance_period_steps)]
-        else:
-            new_force = ids[step % cfg.disturbance_period_steps == 0]
+        new_force = ids[world.disturbances_due(self.rng, cfg, step)]
         if new_force.size:
             if scripted is None or scripted.random_disturbances:
                 free = new_force[~self.disturbance_override[new_force]]

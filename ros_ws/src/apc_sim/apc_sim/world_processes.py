@@ -75,6 +75,14 @@ def sample_disturbances(rng: np.random.Generator, cfg: EnvConfig, count: int) ->
     return force, point
 
 
+def disturbances_due(rng: np.random.Generator, cfg: EnvConfig, step: np.ndarray) -> np.ndarray:
+    """Boolean per env at episode steps ``step``: a new disturbance starts now. Every disturbance period
+    ("period"), or with hazard 1 / period steps after the episode's first force ("any_step")."""
+    if cfg.disturbance_onset == "any_step":
+        return (step == 0) | (rng.random(step.shape) < 1.0 / cfg.disturbance_period_steps)
+    return step % cfg.disturbance_period_steps == 0
+
+
 def _per_draw(cfg: EnvConfig, probability_per_period: float) -> float:
     """A per-period probability as the probability of one draw: once per period with
     ``fault_onset="period"``, every policy step with "any_step" (hazard p / period steps, same mean rate)."""
