@@ -22,8 +22,8 @@ import torch
 
 from apc_controller.learning.config import KNOWN_CONFIGS, make_config, make_env_config
 from apc_controller.learning.history import ObservationHistory
-from apc_controller.learning.models import Predictor, StudentEncoder
-from apc_controller.learning.runners import load_frozen_actor, safe_load
+from apc_controller.learning.models import Predictor
+from apc_controller.learning.runners import build_student, load_frozen_actor, safe_load
 from apc_sim.observation import split_privileged
 from apc_sim.vec_env import AmphibiousVecEnv
 
@@ -50,7 +50,7 @@ def main() -> int:
     obs = env.get_observations()
     actor = load_frozen_actor(cfg, teacher_dir / "stage1" / "checkpoint.pt")
     state = safe_load(args.runs / cfg.name / "stage2" / "checkpoint.pt")
-    student, predictor = StudentEncoder(cfg.latent_dim), Predictor(cfg.latent_dim)
+    student, predictor = build_student(cfg.latent_dim, cfg.stage2), Predictor(cfg.latent_dim)
     student.load_state_dict(state["student"])
     predictor.load_state_dict(state["predictor"])
     student.eval()

@@ -5,6 +5,7 @@
   python scripts/train.py --config apc32 --stage 1      # one stage (resumes from runs/apc32 by default)
   python scripts/train.py --config ppo                  # the PPO (domain randomisation) baseline
   python scripts/train.py --config apc32_wo_re          # stage 2 without reconstruction, apc32's teacher
+  python scripts/train.py --config apc32_paper_student  # stage 2 with the paper's smaller student, apc32's teacher
   python scripts/train.py --config apc32 --smoke        # every stage end to end in well under 2 minutes
   python scripts/train.py --config apc32 --teacher-bundle policies/apc32 --export /tmp/new
                                                         # a new student for a shipped policy (no stage 1)
@@ -27,8 +28,9 @@ import torch
 
 from apc_controller.learning.bundle import BundleError, PolicyBundle, export_bundle
 from apc_controller.learning.config import KNOWN_CONFIGS, apply_override, make_config
-from apc_controller.learning.runners import load_frozen_actor, safe_load, train_stage1, train_stage2
-from apc_controller.learning.models import Predictor, StudentEncoder
+from apc_controller.learning.runners import (build_student, load_frozen_actor, safe_load, train_stage1,
+                                              train_stage2)
+from apc_controller.learning.models import Predictor
 
 REPO = Path(__file__).resolve().parents[1]
 
@@ -151,7 +153,7 @@ def main() -> int:
                 record[f"stage{stage}"]["final_training_log"] = progress.get("last_log", {})
         if cfg.stage2 is not None:
             state = safe_load(run_dir / "stage2" / "checkpoint.pt")
-            student, predictor = StudentEncoder(cfg.latent_dim), Predictor(cfg.latent_dim)
+            student, predictor = build_student(cfg.latent_dim, cfg.stage2), Predictor(cfg.latent_dim)
             student.load_state_dict(state["student"])
             predictor.load_state_dict(state["predictor"])
         path = export_bundle(export_dir, actor, cfg.stage1.runner, cfg.kind, cfg.latent_dim, student, predictor,

@@ -1,6 +1,7 @@
 #!/usr/bin/env bash
-# The whole pipeline that produced policies/: APC (latent 32, 16, 64), APC w/o Re and the PPO baseline,
-# as two parallel lanes of single-threaded processes (faster in total on 2 cores than one 2-thread run).
+# The whole pipeline that produced policies/: APC (latent 32, 16, 64), APC w/o Re, apc32 with the paper's
+# student, and the PPO baseline, as two parallel lanes of single-threaded processes (faster in total on
+# 2 cores than one 2-thread run).
 # Budgets are wall-time minutes on this project's 2-core machine (see policies/README.md).
 # Usage: bash scripts/train_all.sh [extra train.py args]   (after bash scripts/setup.sh)
 set -euo pipefail
@@ -11,9 +12,9 @@ export OMP_NUM_THREADS=1
 T="python scripts/train.py --threads 1 --quiet"
 (
   # stage 1 stops at max_iterations (3000 = 18.4 M env steps, 31.9 min here beside the other lane) or the
-  # budget, whichever comes first; stage 2 runs its 1300 iterations (its learning-rate schedule), 23.9 min
-  # alone with 2 threads, 27-41 min beside the other lane (capped at 45 min): the 60 min APC budget holds
-  # when stage 2 runs alone (31.9 + 23.9 = 55.8 min), not beside a lane (31.7 min for the shipped apc32)
+  # budget, whichever comes first; stage 2 runs its 1300 iterations (its learning-rate schedule) with the
+  # larger student, 28.5 min alone with 2 threads, 49-53 min beside the other lane (capped at 75 min):
+  # APC takes 60.4 min with stage 2 alone (31.9 + 28.5), 81.3 min as the shipped apc32 was run
   $T --config apc32 --stage1-minutes "${APC_STAGE1_MIN:-50}" "$@"
   $T --config apc32_wo_re "$@"   # the same 1300-iteration stage 2 without reconstruction
   $T --config apc16 --stage1-minutes "${APC_ABLATION_STAGE1_MIN:-15}" "$@"   # stage 2: 300 iterations
@@ -21,6 +22,8 @@ T="python scripts/train.py --threads 1 --quiet"
 (
   $T --config ppo --stage1-minutes "${APC_STAGE1_MIN:-50}" "$@"
   $T --config apc64 --stage1-minutes "${APC_ABLATION_STAGE1_MIN:-15}" "$@"   # stage 2: 300 iterations
+  # apc32's stage 1 (lane a, done by now) with the paper's own student, for the comparison with the default
+  $T --config apc32_paper_student "$@"
 ) > runs/lane_b.log 2>&1 &
 wait
 echo "[train_all] done"

@@ -37,13 +37,17 @@ def test_network_shapes_match_the_paper(smoke_bundles):
     assert [(l.in_features, l.out_features) for l in policy_layers] == [(OBS_DIM + 32, 32), (32, 32), (32, 16)]
     teacher = [m for m in bundle.actor.teacher_encoder.mlp if isinstance(m, torch.nn.Linear)]
     assert [(l.in_features, l.out_features) for l in teacher] == [(PRIVILEGED_DIM, 32), (32, 32), (32, 32)]
+    # The default student is larger than the paper's (64 channels, a hidden head layer of 128); the paper's
+    # own CNN is a configuration, checked layer by layer in the next test.
     conv1, conv2 = [m for m in bundle.student.conv if isinstance(m, torch.nn.Conv1d)]
-    assert (conv1.in_channels, conv1.out_channels, conv1.kernel_size, conv1.stride) == (OBS_DIM, 32, (3,), (2,))
-    assert (conv2.in_channels, conv2.out_channels, conv2.kernel_size, conv2.stride) == (32, 32, (5,), (1,))
-    # 50 -> (50 - 3) // 2 + 1 = 24 -> 24 - 5 + 1 = 20 time steps x 32 channels
-    assert bundle.student.head.in_features == 20 * 32 and bundle.student.head.out_features == 32
+    assert (conv1.in_channels, conv1.out_channels, conv1.kernel_size, conv1.stride) == (OBS_DIM, 64, (3,), (2,))
+    assert (conv2.in_channels, conv2.out_channels, conv2.kernel_size, conv2.stride) == (64, 64, (5,), (1,))
+    head = [m for m in bundle.student.head.modules() if isinstance(m, torch.nn.Linear)]
+    assert [(l.in_features, l.out_features) for l in head] == [(20 * 64, 128), (128, 32)]
     predictor = [m for m in bundle.predictor.mlp if isinstance(m, torch.nn.Linear)]
     assert [(l.in_features, l.out_features) for l in predictor] == [(32, 32), (32, 32), (32, PRIVILEGED_DIM)]
+    assert bundle.student.architecture() == {"channels": [64, 64], "kernels": [3, 5], "strides": [2, 1],
+                                             "head_hidden_dims": [128]}
     for latent in (16, 64):
         assert StudentEncoder(latent)(torch.zeros(2, HISTORY_LENGTH, OBS_DIM)).shape == (2, latent)
         assert TeacherEncoder(latent)(torch.zeros(2, PRIVILEGED_DIM)).shape == (2, latent)
@@ -131,6 +135,58 @@ def test_architecture_mismatch_is_refused(smoke_bundles, tmp_path):
         PolicyBundle(bundle)
 
 
+def test_a_malformed_or_mismatched_student_architecture_is_refused(smoke_bundles, tmp_path):
+    """The manifest's student_cfg builds the student: a non-list or code-like value is refused with a clear
+    message, and a size that does not fit the weights is an architecture mismatch."""
+    bundle = _copy(smoke_bundles["apc32"], tmp_path)
+    manifest = json.loads((bundle / "manifest.json").read_text())
+    assert manifest["student_cfg"] == {"channels": [64, 64], "kernels": [3, 5], "strides": [2, 1],
+                                       "head_hidden_dims": [128]}
+    for bad, message in ((["channels", "__import__('os')"], "student_cfg.channels must be a list"),
+                         (["channels", [32, -1]], "student_cfg.channels must be a list"),
+                         (["kernels", [3]], "student_cfg.kernels must be a list"),
+                         (["strides", 2], "student_cfg.strides must be a list"),
+                         (["activation", ["relu"]], "student_cfg must be a dict with keys"),
+                         (["channels", [32, 32]], "architecture")):
+        broken = {**manifest, "student_cfg": {**manifest["student_cfg"], bad[0]: bad[1]}}
+        (bundle / "manifest.json").write_text(json.dumps(broken))
+        with pytest.raises(BundleError, match=message):
+            PolicyBundle(bundle)
+
+
+def test_the_papers_student_is_a_configuration_recorded_in_its_bundle(smoke_bundles, tmp_path):
+    """stage2.student_channels / student_head_hidden_dims size the student; [32, 32] and [] give the paper's
+    CNN layer for layer; the bundle records the size, loads it back and runs it; bad sizes are refused."""
+    import subprocess
+    import sys
+
+    from apc_controller.learning.config import make_config
+    from apc_controller.learning.runners import build_student
+
+    out = tmp_path / "paper"
+    command = [sys.executable, str(REPO / "scripts" / "train.py"), "--config", "apc32", "--smoke", "--quiet",
+               "--threads", "1", "--runs", str(tmp_path / "runs"), "--teacher-bundle", str(smoke_bundles["apc32"])]
+    result = subprocess.run(command + ["--export", str(out), "--set", "stage2.student_channels=[32,32]",
+                                       "--set", "stage2.student_head_hidden_dims=[]"],
+                            capture_output=True, text=True, timeout=240)
+    assert result.returncode == 0, result.stderr[-2000:]
+    assert json.loads((out / "manifest.json").read_text())["student_cfg"]["head_hidden_dims"] == []
+    bundle = PolicyBundle(out)
+    conv1, conv2 = [m for m in bundle.student.conv if isinstance(m, torch.nn.Conv1d)]
+    assert (conv1.in_channels, conv1.out_channels, conv1.kernel_size, conv1.stride) == (OBS_DIM, 32, (3,), (2,))
+    assert (conv2.in_channels, conv2.out_channels, conv2.kernel_size, conv2.stride) == (32, 32, (5,), (1,))
+    # 50 -> (50 - 3) // 2 + 1 = 24 -> 24 - 5 + 1 = 20 time steps x 32 channels, flatten, Linear -> z'
+    assert isinstance(bundle.student.head, torch.nn.Linear)
+    assert (bundle.student.head.in_features, bundle.student.head.out_features) == (20 * 32, 32)
+    out_step = bundle.controller(1).step(np.zeros((1, OBS_DIM)))
+    assert np.all(np.isfinite(out_step.latent)) and np.all(np.isfinite(out_step.disturbance_force_body_n))
+    cfg = make_config("apc32")
+    for channels, head_dims in (([32], []), ([32, 0], []), ([32, 32], [1.5])):
+        cfg.stage2.student_channels, cfg.stage2.student_head_hidden_dims = channels, head_dims
+        with pytest.raises(ValueError, match="student_channels must be two positive ints"):
+            build_student(32, cfg.stage2)
+
+
 @pytest.mark.parametrize("key, value", [("joint_action_scale_rad", 0.25), ("thrust_limits_n", [-40.0, 60.0]),
                                         ("thruster_geometry", {"cant_outward_rad": 0.5})])
 def test_interface_or_robot_mismatch_is_refused_naming_the_difference(smoke_bundles, tmp_path, key, value):
@@ -144,7 +200,7 @@ def test_interface_or_robot_mismatch_is_refused_naming_the_difference(smoke_bund
         PolicyBundle(bundle)
 
 
-@pytest.mark.parametrize("name", ["apc32", "ppo"])
+@pytest.mark.parametrize("name", ["apc32", "apc32_paper_student", "ppo"])
 def test_shipped_policies_load_and_act(name):
     path = REPO / "policies" / name
     if not (path / "manifest.json").exists():
@@ -257,7 +313,7 @@ def test_a_new_student_trains_for_a_shipped_bundle_and_keeps_its_actor(smoke_bun
     old, new = load_file(str(source / "weights.safetensors")), load_file(str(out / "weights.safetensors"))
     actor_keys = [k for k in old if k.startswith("actor.")]
     assert actor_keys and all(torch.equal(old[k], new[k]) for k in actor_keys)
-    assert not torch.equal(old["student.head.weight"], new["student.head.weight"])  # seed 11: a new student
+    assert not torch.equal(old["student.conv.0.weight"], new["student.conv.0.weight"])  # seed 11: a new student
     manifest = json.loads((out / "manifest.json").read_text())
     assert manifest["teacher_bundle"]["weights_sha256"] == json.loads((source / "manifest.json").read_text())["weights_sha256"]
     assert manifest["stage1"]["iterations"] == 3 and manifest["stage2"]["iterations"] == 3

@@ -102,10 +102,10 @@ def test_lateral_disturbance_is_estimated(stack, probe, trained_bundle):
 
 @pytest.mark.xfail(strict=False, reason=(
     "known shortfall of the shipped policies/apc32 (see policies/README.md): in the seeded batched-env "
-    "evaluation it identifies 74 % of thruster failures within 1 s (goal: 90 %), and it misses this one: "
-    "swimming at 0.5 m/s forward the FR thruster gives only about 6 N, so losing it barely changes the "
-    "motion (failures of thrusters giving under 20 N: 0 of 20 identified); the assertion stays as the issue "
-    "states it"))
+    "evaluation it identifies 91 % of thruster failures within 1 s (goal: 90 %), but this scripted one is "
+    "near its limit: swimming at 0.5 m/s forward the FR thruster gives little thrust, so losing it barely "
+    "changes the motion; on this checkout the FR estimate 1 s after the failure was 0.30 in one of three "
+    "runs (identified) and 0.69-0.71 in two; the assertion stays as the issue states it"))
 def test_thruster_failure_is_detected(stack, probe, trained_bundle):
     t0 = _start(stack, probe, trained_bundle, vx=0.5)
     probe.wait_sim_time(t0 + 2.0, timeout=180)

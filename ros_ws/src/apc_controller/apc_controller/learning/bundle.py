@@ -85,11 +85,28 @@ def export_bundle(out_dir: Path, actor: APCActor, runner_cfg: dict, kind: str, l
     manifest = {
         "format": BUNDLE_FORMAT, "kind": kind, "latent_dim": latent_dim,
         "has_student": student is not None, "has_predictor": predictor is not None,
+        **({"student_cfg": student.architecture()} if student is not None else {}),
         "actor_cfg": runner_cfg["actor"], "obs_groups": runner_cfg["obs_groups"],
         "interface": interface_signature(), "weights_sha256": _sha256(weights), **(record or {}),
     }
     (out_dir / MANIFEST_FILE).write_text(json.dumps(manifest, indent=1, default=str))
     return out_dir
+
+
+def _student_architecture(manifest: dict, path: Path) -> dict:
+    """The student's constructor arguments from the manifest (absent: the paper's CNN, as in bundles
+    exported before the size was recorded), each checked to be a list of positive ints."""
+    recorded = manifest.get("student_cfg", {})
+    if not isinstance(recorded, dict) or not set(recorded) <= set(StudentEncoder.ARCHITECTURE_KEYS):
+        raise BundleError(f"policy bundle {path}: student_cfg must be a dict with keys from "
+                          f"{StudentEncoder.ARCHITECTURE_KEYS}, got {recorded!r}")
+    for key, value in recorded.items():
+        length_ok = isinstance(value, list) and (len(value) <= 8 if key == "head_hidden_dims"
+                                                 else len(value) == 2)  # two convolution layers
+        if not length_ok or not all(type(n) is int and 0 < n <= 4096 for n in value):
+            raise BundleError(f"policy bundle {path}: student_cfg.{key} must be a list of positive ints "
+                              f"(two for the convolutions), got {value!r}")
+    return {key: tuple(value) for key, value in recorded.items()}
 
 
 @dataclass
@@ -133,7 +150,7 @@ class PolicyBundle:
             self.actor.load_state_dict(self._part(tensors, "actor"), strict=True)
             self.student = self.predictor = None
             if manifest["has_student"]:
-                self.student = StudentEncoder(self.latent_dim)
+                self.student = StudentEncoder(self.latent_dim, **_student_architecture(manifest, path))
                 self.student.load_state_dict(self._part(tensors, "student"), strict=True)
             if manifest["has_predictor"]:
                 self.predictor = Predictor(self.latent_dim)

@@ -31,10 +31,10 @@ class Stage2Config:
     """Student encoder + predictor, eqs. (4)-(5), policy and teacher frozen."""
 
     num_envs: int = 256
-    wall_time_min: float = 45.0  # a cap: the run is max_iterations long (the learning-rate schedule's length)
-    # 1300 x 256 envs x 24 steps = 8.0 M samples: 23.9 min alone with --threads 2 on this 2-core machine
-    # (54.4 it/min with the 4-iteration aggregation below; 23.2 min without it),
-    # 27-41 min beside a second single-threaded training (34-48 it/min, depending on the day's load).
+    wall_time_min: float = 75.0  # a cap: the run is max_iterations long (the learning-rate schedule's length)
+    # 1300 x 256 envs x 24 steps = 8.0 M samples: 28.5 min alone with --threads 2 on this 2-core machine
+    # with the default (larger) student below (45.6 it/min; the paper's student 55.9 it/min, 23.3 min),
+    # 49-53 min beside a second single-threaded training (the paper's student: 27-41 min).
     max_iterations: int = 1300
     steps_per_iteration: int = 24
     epochs: int = 2
@@ -58,6 +58,15 @@ class Stage2Config:
     # 6.56 N at 50 N, 69 % of failures identified; 4: 6.27 N, 74 %; 8: 6.33 N, 71 % and a held
     # lateral push estimated 10.7 N off (4: 7.8 N).
     replay_iterations: int = 4
+    # The student's size. The paper's: Conv1d channels (32, 32) and a single Linear from the flattened
+    # features to z' (student_channels=[32, 32], student_head_hidden_dims=[]). The default is wider
+    # (64, 64) with one hidden ELU layer of 128 in the head. Measured on the shipped apc32 actor, 1300
+    # iterations each, stage-2 seed 2 (policies/README.md, sixth session): the paper's student 6.27 N force
+    # MAE at 50 N and 74 % of failures identified within 1 s; (32, 32) + [128] 4.43 N and 87 %;
+    # (64, 64) + [128] 3.98 N and 91 % (a second seed 3.98 N, 89 %), at 45.6 instead of 55.9 iterations/min
+    # alone with 2 threads (1300 iterations: 28.5 instead of 23.3 min).
+    student_channels: list = field(default_factory=lambda: [64, 64])
+    student_head_hidden_dims: list = field(default_factory=lambda: [128])
     # More faults while the student learns to see them (evaluation keeps the paper's 1 %), with onsets
     # at any step rather than only together with a new disturbance at the 4 s period boundary (in the
     # evaluation and on the ROS stack a thruster fails at an arbitrary time), and faults that recover
@@ -112,7 +121,8 @@ def _runner_cfg(latent_dim: int, policy_hidden: tuple[int, ...] = (32, 32)) -> d
 
 
 def make_config(name: str) -> TrainConfig:
-    """The named configuration: apc32 (default), apc16, apc64, ppo, apc32_wo_re; suffix _smoke for tests."""
+    """The named configuration: apc32 (default), apc16, apc64, ppo, apc32_wo_re, apc32_paper_student; suffix
+    _smoke for tests."""
     smoke = name.endswith("_smoke")
     base = name[: -len("_smoke")] if smoke else name
     if base in ("apc16", "apc32", "apc64"):
@@ -121,17 +131,23 @@ def make_config(name: str) -> TrainConfig:
         cfg.stage1.runner = _runner_cfg(latent)
         if latent != 32:  # the latent-size ablations get a fraction of apc32's budget (train_all.sh)
             cfg.stage2.max_iterations, cfg.stage2.wall_time_min = 300, 20.0
+            # shipped with the paper's student (not re-trained with the larger one)
+            cfg.stage2.student_channels, cfg.stage2.student_head_hidden_dims = [32, 32], []
     elif base == "ppo":
         cfg = TrainConfig(name=name, kind="ppo", latent_dim=0, stage2=None)
         cfg.stage1.runner = _runner_cfg(0)
+    elif base == "apc32_paper_student":  # apc32's teacher and policy, the paper's own (smaller) student
+        cfg = TrainConfig(name=name, kind="apc", latent_dim=32, teacher_from="apc32")
+        cfg.stage1.runner = _runner_cfg(32)
+        cfg.stage2.student_channels, cfg.stage2.student_head_hidden_dims = [32, 32], []
     elif base == "apc32_wo_re":
         cfg = TrainConfig(name=name, kind="apc", latent_dim=32, teacher_from="apc32")
         cfg.stage1.runner = _runner_cfg(32)
         cfg.stage2.reconstruction = False
         cfg.stage2.gamma = 0.0
     else:
-        raise ValueError(f"unknown training configuration {name!r}; known: apc16, apc32, apc64, ppo, "
-                         f"apc32_wo_re (each also with _smoke)")
+        raise ValueError(f"unknown training configuration {name!r}; known: {', '.join(KNOWN_CONFIGS)} "
+                         f"(each also with _smoke)")
     if smoke:
         cfg.stage1 = copy.deepcopy(cfg.stage1)
         cfg.stage1.num_envs, cfg.stage1.max_iterations, cfg.stage1.chunk_iterations = 16, 3, 1
@@ -194,4 +210,4 @@ def apply_override(cfg: TrainConfig, assignment: str) -> None:
         setattr(stage, parts[1], value)
 
 
-KNOWN_CONFIGS = ("apc32", "apc16", "apc64", "ppo", "apc32_wo_re")
+KNOWN_CONFIGS = ("apc32", "apc16", "apc64", "ppo", "apc32_wo_re", "apc32_paper_student")

@@ -4,11 +4,13 @@
 - :class:`APCActor`: an rsl-rl model (plugged into rsl-rl's PPO by class name): the policy MLP 2 x 32
   over [normalised 57-dim observation, z] -> 16 actions, z from the teacher encoder in stage 1.
 - :class:`StudentEncoder`: 1-D CNN over the last 50 observations: Conv1d(57->32, k3, s2), Conv1d(32->32,
-  k5, s1), flatten, Linear -> z'.
+  k5, s1), flatten, Linear -> z' (the paper's; wider channels and a hidden head are options).
 - :class:`Predictor`: latent -> p, MLP 2 x 32.
 """
 
 from __future__ import annotations
+
+import copy
 
 import torch
 import torch.nn as nn
@@ -44,11 +46,18 @@ class Predictor(nn.Module):
 
 
 class StudentEncoder(nn.Module):
-    """The paper's 1-D CNN over time: history (batch, 50, 57) of normalised observations -> z'."""
+    """The paper's 1-D CNN over time: history (batch, 50, 57) of normalised observations -> z'.
+
+    The defaults are the paper's (Conv1d 32 k3 s2, Conv1d 32 k5 s1, flatten, Linear). ``channels`` and
+    ``head_hidden_dims`` (ELU layers between the flattened features and z') give larger students, reported
+    beside the paper's (policies/README.md); :meth:`architecture` is what a bundle's manifest records.
+    """
+
+    ARCHITECTURE_KEYS = ("channels", "kernels", "strides", "head_hidden_dims")
 
     def __init__(self, latent_dim: int = 32, obs_dim: int = OBS_DIM, history_length: int = HISTORY_LENGTH,
                  channels: tuple[int, int] = (32, 32), kernels: tuple[int, int] = (3, 5),
-                 strides: tuple[int, int] = (2, 1)) -> None:
+                 strides: tuple[int, int] = (2, 1), head_hidden_dims: tuple[int, ...] = ()) -> None:
         super().__init__()
         self.conv = nn.Sequential(
             nn.Conv1d(obs_dim, channels[0], kernels[0], strides[0]), nn.ELU(),
@@ -56,8 +65,17 @@ class StudentEncoder(nn.Module):
         )
         with torch.no_grad():
             flat = self.conv(torch.zeros(1, obs_dim, history_length)).numel()
-        self.head = nn.Linear(flat, latent_dim)
+        # No hidden layers: a single Linear named "head" (the paper's, and the shipped bundles' tensor names).
+        self.head = (MLP(flat, latent_dim, list(head_hidden_dims), "elu") if head_hidden_dims
+                     else nn.Linear(flat, latent_dim))
         self.history_length = history_length
+        self._architecture = {"channels": [int(c) for c in channels], "kernels": [int(k) for k in kernels],
+                              "strides": [int(s) for s in strides],
+                              "head_hidden_dims": [int(h) for h in head_hidden_dims]}
+
+    def architecture(self) -> dict:
+        """The constructor arguments beyond the latent size (JSON-ready; see :data:`ARCHITECTURE_KEYS`)."""
+        return copy.deepcopy(self._architecture)
 
     def forward(self, history: torch.Tensor) -> torch.Tensor:
         features = self.conv(history.transpose(1, 2))  # Conv1d wants (batch, channels=obs, time)

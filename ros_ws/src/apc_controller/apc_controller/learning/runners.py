@@ -198,12 +198,22 @@ def stage2_learning_rate(cfg: Stage2Config, iteration: int) -> float:
     return final + 0.5 * (start - final) * (1.0 + math.cos(math.pi * progress))
 
 
+def build_student(latent_dim: int, cfg: Stage2Config) -> StudentEncoder:
+    """The student encoder of stage 2's configuration (the paper's CNN unless ``cfg`` widens it)."""
+    channels, head = cfg.student_channels, cfg.student_head_hidden_dims
+    if (not isinstance(channels, (list, tuple)) or len(channels) != 2 or not isinstance(head, (list, tuple))
+            or not all(isinstance(n, int) and n > 0 for n in [*channels, *head])):
+        raise ValueError(f"stage2.student_channels must be two positive ints and student_head_hidden_dims a "
+                         f"list of positive ints, got {channels!r} and {head!r}")
+    return StudentEncoder(latent_dim, channels=tuple(channels), head_hidden_dims=tuple(head))
+
+
 class StudentTrainer:
     """Stage 2: the policy acts on the student's latent while (history, p, z) is collected (DAgger-like)."""
 
     def __init__(self, actor: APCActor, latent_dim: int, cfg, num_envs: int) -> None:
         self.actor, self.cfg = actor, cfg
-        self.student = StudentEncoder(latent_dim)
+        self.student = build_student(latent_dim, cfg)
         self.predictor = Predictor(latent_dim)
         self.student_optimizer = torch.optim.Adam(self.student.parameters(), lr=cfg.learning_rate)
         self.predictor_optimizer = torch.optim.Adam(self.predictor.parameters(), lr=cfg.learning_rate)
