@@ -4,8 +4,9 @@ One seeded run (sensor noise on, no random processes, a fixed command schedule) 
 bundle: the velocity-tracking errors must agree within 5 %. In lockstep every policy step sees
 exactly one simulator tick, the simulator publishes the env's noisy readings (drawn from the seeded
 generator in the same order as in the direct run) and the float64 messages carry them exactly, so
-the runs are expected to be identical (observed: bit-identical, noise on or off); the tolerance
-covers the one asynchronous input, a /cmd_vel switch that can reach the controller a tick late.
+the runs are expected to be identical (observed: bit-identical, noise on or off). The one
+asynchronous input, the /cmd_vel switch, can reach the controller a tick or two late; the nodes' run
+is compared with the direct run of the same delay (the closest of 0, 1, 2 ticks), within 5 %.
 """
 from __future__ import annotations
 
@@ -79,11 +80,18 @@ def test_lockstep_nodes_match_the_direct_env(stack, probe, bundle_path):
     assert len(ticks) >= 0.95 * (steps - ticks[0]), f"the probe saw only {len(ticks)} of ticks {ticks[0]}-{steps - 1}"
     ros_vel = np.array([by_tick[k] for k in ticks])
 
-    direct = direct_rollout(bundle_path, SCHEDULE, SECONDS, seed=SEED, noise_enabled=NOISE)
-    direct_vel, commands = direct["lin_vel"][ticks], direct["commands"][ticks]
+    # The one asynchronous input, the /cmd_vel switch, may reach the controller 0, 1 or 2 ticks late;
+    # compare with the direct run of the delay the nodes' run actually had (the closest trace).
+    commands = direct_rollout(bundle_path, SCHEDULE, SECONDS, seed=SEED, noise_enabled=NOISE)["commands"][ticks]
+    candidates = []
+    for delay in (0, 1, 2):
+        schedule = [SCHEDULE[0], (SCHEDULE[1][0] + delay * TICK, SCHEDULE[1][1])]
+        vel = direct_rollout(bundle_path, schedule, SECONDS, seed=SEED, noise_enabled=NOISE)["lin_vel"][ticks]
+        candidates.append((np.abs(ros_vel - vel).max(), delay, vel))
+    _, delay, direct_vel = min(candidates, key=lambda c: c[0])
     e_ros, e_direct = tracking_error(ros_vel, commands), tracking_error(direct_vel, commands)
     dev = np.abs(ros_vel - direct_vel).max(axis=1)
-    print(f"tracking error: nodes {e_ros:.4f} m/s, direct {e_direct:.4f} m/s "
+    print(f"switch {delay} tick(s) late; tracking error: nodes {e_ros:.4f} m/s, direct {e_direct:.4f} m/s "
           f"({100 * abs(e_ros - e_direct) / e_direct:.2f} %); max |v_nodes - v_direct| {dev.max():.2e} m/s, "
           f"first tick differing by > 1e-6: {int(ticks[np.argmax(dev > 1e-6)]) if (dev > 1e-6).any() else None}")
     assert abs(ros_vel[0] - direct_vel[0]).max() < 1e-9, "tick 0 (the seeded initial state) differs"
