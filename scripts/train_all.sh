@@ -16,14 +16,14 @@ T="python scripts/train.py --threads 1 --quiet"
   # larger student, 28.5 min alone with 2 threads, 49-53 min beside the other lane (capped at 75 min):
   # APC takes 60.4 min with stage 2 alone (31.9 + 28.5), 81.3 min as the shipped apc32 was run
   $T --config apc32 --stage1-minutes "${APC_STAGE1_MIN:-50}" "$@"
+  # apc32's stage 1 with other students: in this lane, after apc32, so that its stage 1 is finished
   $T --config apc32_wo_re "$@"   # the same 1300-iteration stage 2 without reconstruction
-  $T --config apc16 --stage1-minutes "${APC_ABLATION_STAGE1_MIN:-15}" "$@"   # stage 2: 300 iterations
+  $T --config apc32_paper_student "$@"   # the paper's own (smaller) student, for the comparison
 ) > runs/lane_a.log 2>&1 &
 (
   $T --config ppo --stage1-minutes "${APC_STAGE1_MIN:-50}" "$@"
   $T --config apc64 --stage1-minutes "${APC_ABLATION_STAGE1_MIN:-15}" "$@"   # stage 2: 300 iterations
-  # apc32's stage 1 (lane a, done by now) with the paper's own student, for the comparison with the default
-  $T --config apc32_paper_student "$@"
+  $T --config apc16 --stage1-minutes "${APC_ABLATION_STAGE1_MIN:-15}" "$@"   # stage 2: 300 iterations
 ) > runs/lane_b.log 2>&1 &
 wait
 echo "[train_all] done"

@@ -82,13 +82,11 @@ def test_lockstep_nodes_match_the_direct_env(stack, probe, bundle_path):
 
     # The one asynchronous input, the /cmd_vel switch, may reach the controller 0, 1 or 2 ticks late;
     # compare with the direct run of the delay the nodes' run actually had (the closest trace).
-    commands = direct_rollout(bundle_path, SCHEDULE, SECONDS, seed=SEED, noise_enabled=NOISE)["commands"][ticks]
-    candidates = []
-    for delay in (0, 1, 2):
-        schedule = [SCHEDULE[0], (SCHEDULE[1][0] + delay * TICK, SCHEDULE[1][1])]
-        vel = direct_rollout(bundle_path, schedule, SECONDS, seed=SEED, noise_enabled=NOISE)["lin_vel"][ticks]
-        candidates.append((np.abs(ros_vel - vel).max(), delay, vel))
-    _, delay, direct_vel = min(candidates, key=lambda c: c[0])
+    runs = [direct_rollout(bundle_path, [SCHEDULE[0], (SCHEDULE[1][0] + delay * TICK, SCHEDULE[1][1])],
+                           SECONDS, seed=SEED, noise_enabled=NOISE) for delay in (0, 1, 2)]
+    commands = runs[0]["commands"][ticks]  # the schedule as intended (on time)
+    delay = int(np.argmin([np.abs(ros_vel - run["lin_vel"][ticks]).max() for run in runs]))
+    direct_vel = runs[delay]["lin_vel"][ticks]
     e_ros, e_direct = tracking_error(ros_vel, commands), tracking_error(direct_vel, commands)
     dev = np.abs(ros_vel - direct_vel).max(axis=1)
     print(f"switch {delay} tick(s) late; tracking error: nodes {e_ros:.4f} m/s, direct {e_direct:.4f} m/s "

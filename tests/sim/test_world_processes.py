@@ -57,6 +57,7 @@ def test_new_disturbance_and_fault_draw_exactly_every_4s(make_env):
     assert sum(len(fault_steps[i]) for i in unreset) > 0  # p = 0.3: some faults did happen
     assert np.all(np.isin(env.thrusters.health, (0.0, 1.0)))  # failed_health = 0
 
+
 def test_disturbance_period_set_apart_from_the_fault_clock(make_env):
     """disturbance_period_s = 1 s with the 4 s world period: a new force every 50 steps, faults still
     drawn only on the 200-step period."""
@@ -103,7 +104,6 @@ def test_disturbance_onset_any_step_gives_random_holds_of_the_period_mean(make_e
     expected = n * steps / 25  # 512 new forces
     assert abs(changes - expected) < 4 * np.sqrt(expected)
     assert off_grid > 0.8 * changes  # not tied to the 25-step grid
-
 
 
 @pytest.fixture(scope="module")

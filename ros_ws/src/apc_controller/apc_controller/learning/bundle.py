@@ -94,19 +94,12 @@ def export_bundle(out_dir: Path, actor: APCActor, runner_cfg: dict, kind: str, l
 
 
 def _student_architecture(manifest: dict, path: Path) -> dict:
-    """The student's constructor arguments from the manifest (absent: the paper's CNN, as in bundles
-    exported before the size was recorded), each checked to be a list of positive ints."""
-    recorded = manifest.get("student_cfg", {})
-    if not isinstance(recorded, dict) or not set(recorded) <= set(StudentEncoder.ARCHITECTURE_KEYS):
-        raise BundleError(f"policy bundle {path}: student_cfg must be a dict with keys from "
-                          f"{StudentEncoder.ARCHITECTURE_KEYS}, got {recorded!r}")
-    for key, value in recorded.items():
-        length_ok = isinstance(value, list) and (len(value) <= 8 if key == "head_hidden_dims"
-                                                 else len(value) == 2)  # two convolution layers
-        if not length_ok or not all(type(n) is int and 0 < n <= 4096 for n in value):
-            raise BundleError(f"policy bundle {path}: student_cfg.{key} must be a list of positive ints "
-                              f"(two for the convolutions), got {value!r}")
-    return {key: tuple(value) for key, value in recorded.items()}
+    """The student's constructor arguments from the manifest, checked (absent: the paper's CNN, as in
+    bundles exported before the size was recorded)."""
+    try:
+        return StudentEncoder.checked_architecture(manifest.get("student_cfg", {}))
+    except ValueError as error:
+        raise BundleError(f"policy bundle {path}: {error}") from None
 
 
 @dataclass

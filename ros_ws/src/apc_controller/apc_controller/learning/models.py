@@ -10,8 +10,6 @@
 
 from __future__ import annotations
 
-import copy
-
 import torch
 import torch.nn as nn
 from rsl_rl.models import MLPModel
@@ -55,6 +53,22 @@ class StudentEncoder(nn.Module):
 
     ARCHITECTURE_KEYS = ("channels", "kernels", "strides", "head_hidden_dims")
 
+    @classmethod
+    def checked_architecture(cls, architecture: dict) -> dict:
+        """Constructor arguments from plain data (a manifest's student_cfg, a training config), checked:
+        keys from :data:`ARCHITECTURE_KEYS`, each a list of positive ints (two per convolution setting, at
+        most 8 hidden head layers). Raises ValueError naming the bad entry; returns them as tuples."""
+        if not isinstance(architecture, dict) or not set(architecture) <= set(cls.ARCHITECTURE_KEYS):
+            raise ValueError(f"student_cfg must be a dict with keys from {cls.ARCHITECTURE_KEYS}, "
+                             f"got {architecture!r}")
+        for key, value in architecture.items():
+            length_ok = isinstance(value, (list, tuple)) and (len(value) <= 8 if key == "head_hidden_dims"
+                                                              else len(value) == 2)  # two convolution layers
+            if not length_ok or not all(type(n) is int and 0 < n <= 4096 for n in value):
+                raise ValueError(f"student_cfg.{key} must be a list of positive ints (two for the "
+                                 f"convolutions), got {value!r}")
+        return {key: tuple(value) for key, value in architecture.items()}
+
     def __init__(self, latent_dim: int = 32, obs_dim: int = OBS_DIM, history_length: int = HISTORY_LENGTH,
                  channels: tuple[int, int] = (32, 32), kernels: tuple[int, int] = (3, 5),
                  strides: tuple[int, int] = (2, 1), head_hidden_dims: tuple[int, ...] = ()) -> None:
@@ -69,13 +83,11 @@ class StudentEncoder(nn.Module):
         self.head = (MLP(flat, latent_dim, list(head_hidden_dims), "elu") if head_hidden_dims
                      else nn.Linear(flat, latent_dim))
         self.history_length = history_length
-        self._architecture = {"channels": [int(c) for c in channels], "kernels": [int(k) for k in kernels],
-                              "strides": [int(s) for s in strides],
-                              "head_hidden_dims": [int(h) for h in head_hidden_dims]}
+        self._architecture = (channels, kernels, strides, head_hidden_dims)
 
     def architecture(self) -> dict:
         """The constructor arguments beyond the latent size (JSON-ready; see :data:`ARCHITECTURE_KEYS`)."""
-        return copy.deepcopy(self._architecture)
+        return {key: [int(n) for n in value] for key, value in zip(self.ARCHITECTURE_KEYS, self._architecture)}
 
     def forward(self, history: torch.Tensor) -> torch.Tensor:
         features = self.conv(history.transpose(1, 2))  # Conv1d wants (batch, channels=obs, time)

@@ -200,12 +200,13 @@ def stage2_learning_rate(cfg: Stage2Config, iteration: int) -> float:
 
 def build_student(latent_dim: int, cfg: Stage2Config) -> StudentEncoder:
     """The student encoder of stage 2's configuration (the paper's CNN unless ``cfg`` widens it)."""
-    channels, head = cfg.student_channels, cfg.student_head_hidden_dims
-    if (not isinstance(channels, (list, tuple)) or len(channels) != 2 or not isinstance(head, (list, tuple))
-            or not all(isinstance(n, int) and n > 0 for n in [*channels, *head])):
+    try:
+        architecture = StudentEncoder.checked_architecture(
+            {"channels": cfg.student_channels, "head_hidden_dims": cfg.student_head_hidden_dims})
+    except ValueError as error:
         raise ValueError(f"stage2.student_channels must be two positive ints and student_head_hidden_dims a "
-                         f"list of positive ints, got {channels!r} and {head!r}")
-    return StudentEncoder(latent_dim, channels=tuple(channels), head_hidden_dims=tuple(head))
+                         f"list of positive ints ({error})") from None
+    return StudentEncoder(latent_dim, **architecture)
 
 
 class StudentTrainer:
