@@ -68,6 +68,10 @@ def main() -> int:
     parser.add_argument("--export", type=Path, default=None, help="bundle directory (default policies/<config>)")
     parser.add_argument("--no-resume", action="store_true", help="start from scratch even if checkpoints exist")
     parser.add_argument("--threads", type=int, default=None, help="MuJoCo threads (default: 2) and torch threads")
+    parser.add_argument("--torch-threads", type=int, default=None,
+                        help="torch threads of both stages (default: 1 in stage 1, whose 2x32 PPO networks "
+                             "ran slower with two, 0.90 against 0.65 s per iteration with 2 MuJoCo threads; "
+                             "--threads in stage 2, whose CNN gains from two)")
     parser.add_argument("--stage1-minutes", type=float, default=None)
     parser.add_argument("--stage2-minutes", type=float, default=None)
     parser.add_argument("--stage2-fault-probability", type=float, default=None,
@@ -104,8 +108,6 @@ def main() -> int:
             apply_override(cfg, assignment)
         except ValueError as error:
             parser.error(str(error))
-    if args.threads:
-        torch.set_num_threads(args.threads)
     run_dir = args.runs / cfg.name
     teacher_dir = args.runs / cfg.teacher_from if cfg.teacher_from else run_dir
     export_dir = args.export or REPO / "policies" / cfg.name
@@ -128,6 +130,8 @@ def main() -> int:
         if "stage1" in teacher_manifest:
             record["stage1"] = teacher_manifest["stage1"]
     elif args.stage in ("1", "all") and not cfg.teacher_from:
+        torch.set_num_threads(args.torch_threads or 1)
+        record["machine"]["torch_threads_stage1"] = torch.get_num_threads()
         result = train_stage1(cfg, run_dir, resume=resume, nthread=args.threads, quiet=args.quiet)
         print(f"[train] stage 1: {result.iterations} iterations, {result.env_steps} env steps, "
               f"{result.wall_time_s / 60:.1f} min -> {result.checkpoint}")
@@ -137,6 +141,9 @@ def main() -> int:
             print(f"[train] stage 2 needs the stage-1 checkpoint {teacher_source}: train "
                   f"{cfg.teacher_from or cfg.name} stage 1 first (or pass --teacher-bundle)", file=sys.stderr)
             return 2
+        if args.torch_threads or args.threads:
+            torch.set_num_threads(args.torch_threads or args.threads)
+        record["machine"]["torch_threads_stage2"] = torch.get_num_threads()
         result, _ = train_stage2(cfg, teacher_source, run_dir, resume=resume, nthread=args.threads,
                                  quiet=args.quiet)
         print(f"[train] stage 2: {result.iterations} iterations, {result.env_steps} env steps, "
