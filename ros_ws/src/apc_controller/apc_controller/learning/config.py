@@ -32,10 +32,11 @@ class Stage2Config:
 
     num_envs: int = 256
     wall_time_min: float = 75.0  # a cap: the run is max_iterations long (the learning-rate schedule's length)
-    # 1300 x 256 envs x 24 steps = 8.0 M samples: 28.5 min alone with --threads 2 on this 2-core machine
-    # with the default (larger) student below (45.6 it/min; the paper's student 55.9 it/min, 23.3 min),
-    # 49-53 min beside a second single-threaded training (the paper's student: 27-41 min).
-    max_iterations: int = 1300
+    # 1200 x 256 envs x 24 steps = 7.4 M samples: about 26 min alone with --threads 2 on this 2-core
+    # machine with the default (larger) student below (45.6 it/min; the paper's student 55.9 it/min),
+    # so that stage 1 (3000 iterations, about 32 min alone) and stage 2 fit in 60 min; 1300 before
+    # (policies/README.md). Beside a second single-threaded training 1300 took 49-53 min.
+    max_iterations: int = 1200
     steps_per_iteration: int = 24
     epochs: int = 2
     # 12 mini-batches of 512: three times the optimiser steps of 4 x 1536 at the same cost per sample
