@@ -19,7 +19,9 @@ class Stage1Config:
     """Teacher encoder + policy by PPO."""
 
     num_envs: int = 256
-    wall_time_min: float = 25.0  # training stops at this budget or at max_iterations
+    # A cap: 3000 iterations took 28.3 min alone (MuJoCo on 2 threads, torch on 1) and 31.9 min beside a
+    # second single-threaded training on this 2-core machine (policies/README.md).
+    wall_time_min: float = 33.0  # training stops at this budget or at max_iterations
     max_iterations: int = 3000
     chunk_iterations: int = 10  # progress/checkpoint granularity
     env_overrides: dict = field(default_factory=dict)  # EnvConfig fields
@@ -32,11 +34,11 @@ class Stage2Config:
 
     num_envs: int = 256
     wall_time_min: float = 75.0  # a cap: the run is max_iterations long (the learning-rate schedule's length)
-    # 1200 x 256 envs x 24 steps = 7.4 M samples: about 26 min alone with --threads 2 on this 2-core
-    # machine with the default (larger) student below (45.6 it/min; the paper's student 55.9 it/min),
-    # so that stage 1 (3000 iterations, about 32 min alone) and stage 2 fit in 60 min; 1300 before
-    # (policies/README.md). Beside a second single-threaded training 1300 took 49-53 min.
-    max_iterations: int = 1200
+    # 1300 x 256 envs x 24 steps = 8.0 M samples. Alone with --threads 2 on this 2-core machine the
+    # default (larger) student runs at 48.4 it/min (1200 iterations in 24.8 min, 2026-12-13; the paper's
+    # student 55.9 it/min): stage 1 (28.3 min alone) + 1300 iterations = about 56 min. Beside a second
+    # single-threaded training 1300 took 49-53 min (policies/README.md).
+    max_iterations: int = 1300
     steps_per_iteration: int = 24
     epochs: int = 2
     # 12 mini-batches of 512: three times the optimiser steps of 4 x 1536 at the same cost per sample
