@@ -23,6 +23,8 @@ def test_smoke_pipeline_writes_checkpoints_logs_and_bundles(smoke_bundles):
         progress = json.loads((runs / "apc32_smoke" / stage / "progress.json").read_text())
         assert progress["iterations"] == 3 and progress["env_steps"] > 0
         assert list((runs / "apc32_smoke" / stage).glob("events.out.tfevents.*")), "no TensorBoard log"
+    # rsl-rl saves model_<it>.pt after every chunk (iterations 0, 1, 2 here); only every 500th is kept
+    assert sorted(p.name for p in (runs / "apc32_smoke" / "stage1").glob("model_*.pt")) == ["model_0.pt"]
     manifest = json.loads((smoke_bundles["apc32"] / "manifest.json").read_text())
     for key in ("config", "seed", "stage1", "stage2", "machine", "git_commit", "weights_sha256"):
         assert key in manifest

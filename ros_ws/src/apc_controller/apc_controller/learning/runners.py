@@ -117,6 +117,19 @@ def _read_progress(path: Path) -> dict:
     return json.loads(path.read_text()) if path.exists() else _fresh_progress()
 
 
+SNAPSHOT_EVERY_ITERATIONS = 500
+
+
+def prune_snapshots(stage_dir: Path, every: int = SNAPSHOT_EVERY_ITERATIONS) -> None:
+    """Delete rsl-rl's own ``model_<iteration>.pt`` files except every ``every``-th iteration: its
+    ``learn()`` saves one at the end of each call, so chunked training wrote 300 of 0.9 MB per stage-1
+    run; ``checkpoint.pt`` (networks, optimiser, environments, random streams) is the resume point."""
+    for snapshot in stage_dir.glob("model_*.pt"):
+        iteration = snapshot.stem.removeprefix("model_")
+        if iteration.isdigit() and int(iteration) % every:
+            snapshot.unlink()
+
+
 def train_stage1(cfg: TrainConfig, out_dir: Path, resume: bool = True, nthread: int | None = None,
                  quiet: bool = False) -> StageResult:
     """Teacher encoder + policy with rsl-rl's PPO. Returns where the checkpoint is."""
@@ -152,6 +165,7 @@ def train_stage1(cfg: TrainConfig, out_dir: Path, resume: bool = True, nthread: 
             progress["last_log"] = {k: float(v) for k, v in env.last_log.items()}
             runner.save(str(checkpoint))
             progress_file.write_text(json.dumps(progress, indent=1))
+            prune_snapshots(stage_dir)
             bar.update(chunk)
             bar.set_postfix(tracking=f"{progress['last_log'].get('/metrics/tracking_step', 0):.3f}",
                             steps=f"{progress['env_steps'] / 1e6:.1f}M")
