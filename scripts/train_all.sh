@@ -13,8 +13,8 @@ T="python scripts/train.py --threads 1 --quiet"
 (
   # stage 1 stops at max_iterations (3000 = 18.4 M env steps, 31.9 min here beside the other lane) or the
   # budget, whichever comes first; stage 2 runs its 1300 iterations (its learning-rate schedule) with the
-  # larger student, 28.5 min alone with 2 threads, 49-53 min beside the other lane (capped at 75 min):
-  # APC takes 60.4 min with stage 2 alone (31.9 + 28.5), 81.3 min as the shipped apc32 was run
+  # larger student, 49-53 min beside the other lane (capped at 75 min): 81.3 min as the shipped apc32
+  # was run. Alone, `python scripts/train.py --config apc32 --threads 2` takes 55-61 min (28.3 + 27-32)
   $T --config apc32 --stage1-minutes "${APC_STAGE1_MIN:-50}" "$@"
   # apc32's stage 1 with other students: in this lane, after apc32, so that its stage 1 is finished
   $T --config apc32_wo_re "$@"   # the same 1300-iteration stage 2 without reconstruction

@@ -20,7 +20,9 @@ TORQUE_PENALTY: float = 1e-4
 # 1e-4 four thrusters at full power cost 1.0 per step, more than the tracking gained by the last
 # 0.2 m/s of a fast command, so policies undershoot fast commands (gain ~0.8); a 10x smaller weight
 # was tried together with canted thrusters (policies/README.md) and did not clearly help; alone
-# (no cant, 2026-12-13) its policy tracked worse.
+# (no cant, 3000 stage-1 iterations, teacher latent) 1e-5 and 3e-5 tracked worse (0.898 / 0.850 and
+# 0.893 / 0.838 at 0 / 50 N against 0.906 / 0.874) and still ignored vy, although open-loop sideways
+# manoeuvres would earn more reward than ignoring it at 1e-5 (scripts/diagnose_lateral_cost.py).
 THRUST_PENALTY: float = 1e-4
 TARGET_RATE_PENALTY: float = 1e-2
 
