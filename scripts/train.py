@@ -56,7 +56,7 @@ def git_dirty() -> bool | None:
 
 def machine() -> dict:
     return {"platform": platform.platform(), "processor": platform.processor() or platform.machine(),
-            "cpus": os.cpu_count(), "torch": torch.__version__, "torch_threads": torch.get_num_threads()}
+            "cpus": os.cpu_count(), "torch": torch.__version__}  # torch threads: per stage, set below
 
 
 def main() -> int:
@@ -67,7 +67,7 @@ def main() -> int:
     parser.add_argument("--runs", type=Path, default=REPO / "runs", help="checkpoints and TensorBoard logs")
     parser.add_argument("--export", type=Path, default=None, help="bundle directory (default policies/<config>)")
     parser.add_argument("--no-resume", action="store_true", help="start from scratch even if checkpoints exist")
-    parser.add_argument("--threads", type=int, default=None, help="MuJoCo threads (default: 2) and torch threads")
+    parser.add_argument("--threads", type=int, default=None, help="MuJoCo threads (default: 2); also stage 2's torch threads")
     parser.add_argument("--torch-threads", type=int, default=None,
                         help="torch threads of both stages (default: 1 in stage 1, whose 2x32 PPO networks "
                              "ran slower with two, 0.90 against 0.65 s per iteration with 2 MuJoCo threads; "
