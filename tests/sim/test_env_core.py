@@ -69,6 +69,15 @@ def test_reward_terms_equal_hand_computed_values():
     light = reward.reward_terms(v, w, cmd, tau, thrust, dq, thrust_penalty=1e-5)
     assert light["r_penalty"][0] == pytest.approx(-1e-4 * 1200 - 1e-5 * 4100 - 0.01 * 0.12, abs=1e-12)
     assert light["r_vel"][0] == terms["r_vel"][0]
+    # the optional precision shaping (not the paper's) adds w * sum exp(-(e / sigma)^2) to r_total only
+    shaped = reward.reward_terms(v, w, cmd, tau, thrust, dq, precision_weight=0.5, precision_sigma_mps=0.2,
+                                 precision_sigma_radps=0.6)
+    # env 0: errors vx -0.5, vy -0.2, vz 0 [m/s], yaw rate -0.3 [rad/s]
+    r_precision = math.exp(-6.25) + math.exp(-1.0) + 1.0 + math.exp(-0.25)
+    np.testing.assert_allclose(shaped["r_precision"], [r_precision, 4.0], rtol=1e-12)
+    np.testing.assert_allclose(shaped["r_total"], [total + 0.5 * r_precision, 10.0], rtol=1e-12)
+    for name in ("r_vel", "r_ang", "r_orn", "r_penalty"):
+        np.testing.assert_array_equal(shaped[name], terms[name])
 
 
 def test_env_reward_uses_true_state_thrust_and_target_change(make_env):

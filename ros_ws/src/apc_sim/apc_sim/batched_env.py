@@ -253,7 +253,10 @@ class BatchedAmphibiousEnv:
         true = self.true_readings()
         terms = reward.reward_terms(true.base_lin_vel_mps, true.base_ang_vel_radps, self.commands,
                                     true.joint_torque_nm, self._thrust_ctrl[:, -1], target_change,
-                                    thrust_penalty=self.cfg.thrust_penalty)
+                                    thrust_penalty=self.cfg.thrust_penalty,
+                                    precision_weight=self.cfg.precision_weight,
+                                    precision_sigma_mps=self.cfg.precision_sigma_mps,
+                                    precision_sigma_radps=self.cfg.precision_sigma_radps)
         self.last_reward_terms = terms
         roll, pitch = observation.roll_pitch(true.quat_wxyz)
         unstable = ~np.all(np.isfinite(self.state[:, self._qvel]), axis=1)

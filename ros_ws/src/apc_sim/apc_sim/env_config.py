@@ -70,6 +70,10 @@ class EnvConfig:
     termination_angle_rad: float = 0.4  # |roll| or |pitch| beyond this ends the episode
     reward_scale: float = spec.POLICY_DT_S  # PPO sees r_total * dt (a constant scale of eq. 10)
     thrust_penalty: float = reward.THRUST_PENALTY  # weight of ||f||^2 [1/N^2] in eq. (9)
+    # Training-only shaping for precise tracking, not the paper's (reward.PRECISION_SIGMA_MPS); 0 = eq. (10).
+    precision_weight: float = 0.0
+    precision_sigma_mps: float = reward.PRECISION_SIGMA_MPS
+    precision_sigma_radps: float = reward.PRECISION_SIGMA_RADPS
     initial_joint_noise_rad: float = 0.1
     initial_velocity_noise_mps: float = 0.1
     spawn_height_m: float = 2.0
@@ -105,6 +109,11 @@ class EnvConfig:
             raise ValueError(f"failed_health must be in [0, 1], got {self.failed_health}")
         if not self.thrust_penalty >= 0:
             raise ValueError(f"thrust_penalty must be >= 0, got {self.thrust_penalty}")
+        if not self.precision_weight >= 0:
+            raise ValueError(f"precision_weight must be >= 0, got {self.precision_weight}")
+        if not (self.precision_sigma_mps > 0 and self.precision_sigma_radps > 0):
+            raise ValueError(f"precision_sigma_mps and precision_sigma_radps must be > 0, got "
+                             f"{self.precision_sigma_mps}, {self.precision_sigma_radps}")
         if not self.thruster_time_constant_s >= 0:
             raise ValueError(f"thruster_time_constant_s must be >= 0, got {self.thruster_time_constant_s}")
         if not self.termination_angle_rad > 0:
