@@ -62,7 +62,9 @@ THRUSTER_MOUNT_OUTBOARD_M: float = 0.07
 # to the trunk's x, which is what the shipped policies were trained on: then sideways thrust needs
 # a hip flexion AND an abduction together (a saddle; the shipped policies ignore the vy command).
 # A 30 deg cant was tried (policies/README.md): vy became controllable, the overall scores did not
-# clearly improve within the 60 min budget. Changing it invalidates every trained policy.
+# clearly improve within the 60 min budget; at the shipped thrust weight it followed x and z less and
+# overturned more under pushes; 15 deg left vy ignored and scored slightly (inside the CIs) above the
+# shipped geometry (eighth session). Changing it invalidates every trained policy.
 THRUSTER_CANT_OUTWARD_RAD: float = 0.0
 # Downward pitch of each thrust axis below the trunk's x at the nominal pose (0 = horizontal, the
 # shipped geometry; NOMINAL thigh angle = the axis fixed along the thigh frame's x, as in the throwaway
