@@ -36,16 +36,19 @@ PRECISION_SIGMA_MPS: float = 0.15
 PRECISION_SIGMA_RADPS: float = 0.5
 
 
-def velocity_terms_per_axis(base_lin_vel_mps: np.ndarray, commands: np.ndarray) -> np.ndarray:
-    """The three summands of r_vel (6), body x, y, z (..., 3); each in (0, 1]."""
-    return np.exp(-2.0 * (base_lin_vel_mps - commands[..., :3]) ** 2)
+def velocity_terms_per_axis(base_lin_vel_mps: np.ndarray, commands: np.ndarray,
+                            sharpness: float = 2.0) -> np.ndarray:
+    """The three summands of r_vel (6), body x, y, z (..., 3); each in (0, 1]. ``sharpness`` [s^2/m^2]
+    is the 2 of exp(-2 e^2) (the paper's); the precision term uses 1 / PRECISION_SIGMA_MPS^2."""
+    return np.exp(-sharpness * (base_lin_vel_mps - commands[..., :3]) ** 2)
 
 
-def tracking_terms(base_lin_vel_mps: np.ndarray, base_ang_vel_radps: np.ndarray,
-                   commands: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """r_vel (6) and r_ang (7) from body-frame velocities and commands (vx, vy, vz, yaw rate)."""
-    r_vel = velocity_terms_per_axis(base_lin_vel_mps, commands).sum(-1)
-    r_ang = np.exp(-2.0 * (base_ang_vel_radps[..., 2] - commands[..., 3]) ** 2)
+def tracking_terms(base_lin_vel_mps: np.ndarray, base_ang_vel_radps: np.ndarray, commands: np.ndarray,
+                   linear_sharpness: float = 2.0, yaw_sharpness: float = 2.0) -> tuple[np.ndarray, np.ndarray]:
+    """r_vel (6) and r_ang (7) from body-frame velocities and commands (vx, vy, vz, yaw rate); the
+    sharpness defaults are the paper's (see :func:`velocity_terms_per_axis`)."""
+    r_vel = velocity_terms_per_axis(base_lin_vel_mps, commands, linear_sharpness).sum(-1)
+    r_ang = np.exp(-yaw_sharpness * (base_ang_vel_radps[..., 2] - commands[..., 3]) ** 2)
     return r_vel, r_ang
 
 
@@ -65,8 +68,9 @@ def reward_terms(base_lin_vel_mps: np.ndarray, base_ang_vel_radps: np.ndarray, c
     terms = {"r_vel": r_vel, "r_ang": r_ang, "r_orn": r_orn, "r_penalty": r_penalty}
     terms["r_total"] = sum(REWARD_WEIGHTS[name] * value for name, value in terms.items())
     if precision_weight > 0:
-        linear = np.exp(-((base_lin_vel_mps - commands[..., :3]) / precision_sigma_mps) ** 2).sum(-1)
-        yaw = np.exp(-((base_ang_vel_radps[..., 2] - commands[..., 3]) / precision_sigma_radps) ** 2)
+        # the same kernels as r_vel and r_ang, narrower
+        linear, yaw = tracking_terms(base_lin_vel_mps, base_ang_vel_radps, commands,
+                                     precision_sigma_mps ** -2, precision_sigma_radps ** -2)
         terms["r_precision"] = linear + yaw
         terms["r_total"] = terms["r_total"] + precision_weight * terms["r_precision"]
     return terms
