@@ -250,3 +250,26 @@ def test_invalid_fault_recovery_probability_is_refused():
 def test_unknown_fault_onset_is_refused():
     with pytest.raises(ValueError, match="fault_onset"):
         quiet_cfg(fault_onset="sometimes").validate()
+
+
+def test_lateral_command_mix_replaces_the_configured_fraction_with_pure_sideways_commands():
+    from apc_sim import world_processes as world
+    from apc_sim.env_config import EnvConfig
+
+    uniform_cfg = EnvConfig()
+    mixed_cfg = EnvConfig(lateral_command_probability=0.3)
+    count = 20000
+    uniform = world.sample_commands(np.random.default_rng(5), uniform_cfg, count)
+    mixed = world.sample_commands(np.random.default_rng(5), mixed_cfg, count)
+    # the default draw is Table I's uniform one, untouched by the option's existence
+    low, high = uniform_cfg.commands.as_bounds()
+    np.testing.assert_array_equal(uniform, np.random.default_rng(5).uniform(low, high, size=(count, 4)))
+    sideways = (mixed[:, [0, 2, 3]] == 0.0).all(axis=1)
+    assert abs(sideways.mean() - 0.3) < 0.015
+    vy = mixed[sideways, 1]
+    assert np.all((np.abs(vy) >= 0.25) & (np.abs(vy) <= 0.5))
+    assert abs((vy > 0).mean() - 0.5) < 0.03  # both directions
+    # the others are the uniform draw
+    np.testing.assert_array_equal(mixed[~sideways], uniform[~sideways])
+    with pytest.raises(ValueError, match="lateral_command_probability"):
+        EnvConfig(lateral_command_probability=1.5).validate()

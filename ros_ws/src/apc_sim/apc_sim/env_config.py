@@ -43,6 +43,11 @@ class EnvConfig:
     water: WaterConfig = field(default_factory=WaterConfig)
     commands: CommandRanges = field(default_factory=CommandRanges)
     command_resample_s: float = 10.0
+    # Training-only command mix, not the paper's: the probability that a resampled command is a pure
+    # sideways one (vx = vz = yaw rate = 0, |vy| uniform in the upper half of its range, either sign),
+    # so that following vy is rewarded without the other axes' noise (world_processes.sample_commands).
+    # 0 = Table I's uniform commands (the evaluation always uses those).
+    lateral_command_probability: float = 0.0
     noise: NoiseConfig = field(default_factory=NoiseConfig)
     # World processes (Sec. IV-B): every period a new disturbance and a fault draw per thruster.
     world_period_s: float = 4.0
@@ -94,6 +99,8 @@ class EnvConfig:
             raise ValueError(f"disturbance_onset must be 'period' or 'any_step', got {self.disturbance_onset!r}")
         if not self.command_resample_s > 0:
             raise ValueError(f"command_resample_s must be > 0, got {self.command_resample_s}")
+        if not 0.0 <= self.lateral_command_probability <= 1.0:
+            raise ValueError(f"lateral_command_probability must be in [0, 1], got {self.lateral_command_probability}")
         if not self.disturbance_max_n >= 0:
             raise ValueError(f"disturbance_max_n must be >= 0 N, got {self.disturbance_max_n}")
         if self.disturbance_application not in ("random_point", "centre"):

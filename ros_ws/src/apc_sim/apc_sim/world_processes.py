@@ -59,9 +59,19 @@ class Scenario:
 
 
 def sample_commands(rng: np.random.Generator, cfg: EnvConfig, count: int) -> np.ndarray:
-    """Uniform commands (count, 4) over Table I's ranges."""
+    """Uniform commands (count, 4) over Table I's ranges; with ``cfg.lateral_command_probability`` > 0,
+    that fraction (drawn per command) is replaced by pure sideways commands (0, vy, 0, 0) with |vy| in
+    the upper half of the vy range. At 0 the random stream is exactly that of the uniform draw."""
     low, high = cfg.commands.as_bounds()
-    return rng.uniform(low, high, size=(count, 4))
+    commands = rng.uniform(low, high, size=(count, 4))
+    if cfg.lateral_command_probability > 0:
+        lateral = rng.random(count) < cfg.lateral_command_probability
+        sign = rng.choice((-1.0, 1.0), size=count)
+        bound = np.where(sign > 0, high[1], -low[1])  # the range's end on that side
+        magnitude = rng.uniform(0.5, 1.0, size=count) * bound
+        commands[lateral] = 0.0
+        commands[lateral, 1] = (sign * magnitude)[lateral]
+    return commands
 
 
 def sample_disturbances(rng: np.random.Generator, cfg: EnvConfig, count: int) -> tuple[np.ndarray, np.ndarray]:
