@@ -4,11 +4,14 @@
   python scripts/evaluate.py                       # every bundle in policies/, 50 episodes per level
   python scripts/evaluate.py --policies apc32 ppo --episodes 50 --levels 0 50 80
   python scripts/evaluate.py --teacher runs/apc32/stage1/checkpoint.pt --config apc32 [--set ...]
+  python scripts/evaluate.py --report-only         # rebuild EVALUATION.md from the stored evaluation.json
 
 Writes policies/<name>/evaluation.json, adds "final_metrics" to each manifest, and regenerates
 policies/EVALUATION.md (the tables quoted in policies/README.md).
 --teacher evaluates a stage-1 checkpoint with its teacher encoder on the true privileged vector (before
 any student exists; same protocol) and only prints; --config / --set must match the run's (train.py's).
+--report-only runs nothing: it rebuilds EVALUATION.md from each bundle's evaluation.json (its protocol
+line from what those files record), e.g. after a change to how the tables are made.
 """
 
 from __future__ import annotations
@@ -95,6 +98,8 @@ def main() -> int:
                         help=f"with --teacher: the run's config ({', '.join(KNOWN_CONFIGS)}, each also _smoke)")
     parser.add_argument("--set", action="append", default=[], metavar="STAGE.FIELD=VALUE",
                         help="with --teacher: the run's train.py --set overrides (repeatable)")
+    parser.add_argument("--report-only", action="store_true",
+                        help="rebuild EVALUATION.md from the bundles' evaluation.json files, evaluating nothing")
     args = parser.parse_args()
     if args.teacher is not None:
         try:
@@ -103,34 +108,72 @@ def main() -> int:
             parser.error(str(error))
 
     names = args.policies or sorted(p.name for p in args.root.iterdir() if (p / MANIFEST_FILE).exists())
-    results: dict[str, dict] = {}
-    for name in names:
-        bundle = PolicyBundle(args.root / name)
-        start = time.monotonic()
-        result = {"tracking": {}, "episodes": args.episodes, "seed": args.seed}
-        for level in args.levels:
-            result["tracking"][f"{level:g}"] = evaluate_tracking(bundle, level, args.episodes, args.seed, args.threads)
-        result["faults"] = evaluate_faults(bundle, args.fault_episodes, args.seed + 1, 50.0, args.threads)
-        result["scenarios"] = evaluate_scenarios(bundle, args.scenario_episodes, args.seed + 2, args.threads)
-        result["eval_wall_time_s"] = time.monotonic() - start
-        results[name] = result
-        (args.root / name / "evaluation.json").write_text(json.dumps(result, indent=1))
-        manifest_path = args.root / name / MANIFEST_FILE
-        manifest = json.loads(manifest_path.read_text())
-        manifest["final_metrics"] = {
-            level: {k: v for k, v in r.items() if not k.startswith("per_episode")}
-            for level, r in result["tracking"].items()}
-        manifest["final_metrics"]["faults"] = result["faults"]
-        manifest["final_metrics"]["scenarios"] = result["scenarios"]
-        manifest_path.write_text(json.dumps(manifest, indent=1))
-        print(f"[evaluate] {name}: done in {result['eval_wall_time_s']:.0f} s", flush=True)
+    if args.report_only:
+        results = {}
+        for name in names:
+            path = args.root / name / "evaluation.json"
+            if not path.exists():
+                parser.error(f"{path} does not exist: evaluate {name} first")
+            results[name] = json.loads(path.read_text())
+    else:
+        results = {name: evaluate_bundle(args, name) for name in names}
+    try:
+        lines = report(results, args)
+    except ValueError as error:
+        parser.error(str(error))
+    (args.root / "EVALUATION.md").write_text("\n".join(lines) + "\n")
+    print("\n".join(lines))
+    return 0
 
+
+def evaluate_bundle(args: argparse.Namespace, name: str) -> dict:
+    """Evaluate one bundle; write its evaluation.json and the manifest's final_metrics."""
+    bundle = PolicyBundle(args.root / name)
+    start = time.monotonic()
+    result = {"tracking": {}, "episodes": args.episodes, "seed": args.seed,
+              "fault_episodes": args.fault_episodes, "scenario_episodes": args.scenario_episodes}
+    for level in args.levels:
+        result["tracking"][f"{level:g}"] = evaluate_tracking(bundle, level, args.episodes, args.seed, args.threads)
+    result["faults"] = evaluate_faults(bundle, args.fault_episodes, args.seed + 1, 50.0, args.threads)
+    result["scenarios"] = evaluate_scenarios(bundle, args.scenario_episodes, args.seed + 2, args.threads)
+    result["eval_wall_time_s"] = time.monotonic() - start
+    (args.root / name / "evaluation.json").write_text(json.dumps(result, indent=1))
+    manifest_path = args.root / name / MANIFEST_FILE
+    manifest = json.loads(manifest_path.read_text())
+    manifest["final_metrics"] = {
+        level: {k: v for k, v in r.items() if not k.startswith("per_episode")}
+        for level, r in result["tracking"].items()}
+    manifest["final_metrics"]["faults"] = result["faults"]
+    manifest["final_metrics"]["scenarios"] = result["scenarios"]
+    manifest_path.write_text(json.dumps(manifest, indent=1))
+    print(f"[evaluate] {name}: done in {result['eval_wall_time_s']:.0f} s", flush=True)
+    return result
+
+
+def _protocol(results: dict[str, dict], args: argparse.Namespace) -> dict:
+    """The evaluation settings the results record (episodes, seed, levels; fault and scenario episode
+    counts, or the command line's where an older evaluation.json does not record them); refuses results
+    made with different settings, which one table cannot hold."""
+    seen = {(r["episodes"], r["seed"], tuple(r["tracking"]), r.get("fault_episodes", args.fault_episodes),
+             r.get("scenario_episodes", args.scenario_episodes)) for r in results.values()}
+    if len(seen) != 1:
+        raise ValueError(f"the evaluation.json files were made with different settings: {sorted(seen, key=str)}")
+    episodes, seed, levels, fault_episodes, scenario_episodes = seen.pop()
+    return {"episodes": episodes, "seed": seed, "levels": levels, "fault_episodes": fault_episodes,
+            "scenario_episodes": scenario_episodes}
+
+
+def report(results: dict[str, dict], args: argparse.Namespace) -> list[str]:
+    """EVALUATION.md's lines from the results of evaluate_bundle (or their evaluation.json)."""
+    protocol = _protocol(results, args)
     lines = ["# Evaluation of the shipped policies", "",
-             f"Generated by `python scripts/evaluate.py --episodes {args.episodes} --levels "
-             f"{' '.join(f'{l:g}' for l in args.levels)} --fault-episodes {args.fault_episodes} "
-             f"--seed {args.seed}` on {time.strftime('%Y-%m-%d')}.",
+             f"Generated by `python scripts/evaluate.py --episodes {protocol['episodes']} --levels "
+             f"{' '.join(protocol['levels'])} --fault-episodes {protocol['fault_episodes']} "
+             f"--seed {protocol['seed']}`" + (f"; tables rebuilt from the stored evaluation.json files with "
+                                               f"--report-only on {time.strftime('%Y-%m-%d')}." if args.report_only
+                                               else f" on {time.strftime('%Y-%m-%d')}."),
              "Student encoder in the loop, observation noise and thruster lag on, deterministic actions, "
-             f"{args.episodes} seeded episodes of 20 s per level with random commands; mean ± 95 % CI half-width.", "",
+             f"{protocol['episodes']} seeded episodes of 20 s per level with random commands; mean ± 95 % CI half-width.", "",
              "| policy | F [N] | tracking (r_vel+r_ang)/4 | reward/step (eq. 10) | steady vel. RMSE [m/s] | "
              "dist. MAE [N] (settled) | terminated |", "|---|---|---|---|---|---|---|"]
     for name, result in results.items():
@@ -159,7 +202,7 @@ def main() -> int:
         if result["faults"]:
             lines.append(f"| {name} | " + " | ".join(
                 f"{b['identified']} / {b['failures']}" for b in result["faults"]["by_failed_thruster_thrust"]) + " |")
-    lines += ["", f"Issue 5's scripted ROS behaviour tests replayed over {args.scenario_episodes} seeded episodes in "
+    lines += ["", f"Issue 5's scripted ROS behaviour tests replayed over {protocol['scenario_episodes']} seeded episodes in "
               f"the batched env (`evaluate_scenarios`): vx {SCENARIO_VX_MPS} m/s commanded from the reset (vx over "
               "3.0-3.5 s), the same with a held 50 N push along body y from 2 s (estimate error over 1.9-2.1 s "
               "after), and a controller restart after 1 s without one (vx 3.0-3.5 s after). Mean ± 95 % half-width, "
@@ -185,15 +228,17 @@ def main() -> int:
             lines.append(f"| {name} | " + " | ".join(_fmt(p) for p in pushes)
                          + f" | {np.mean([p[0] for p in pushes]):.2f} |")
     if "apc32" in results and "ppo" in results:
-        lines += ["", "APC (latent 32) minus PPO, difference of means ± 95 % half-width (Welch):", "",
+        comparisons = {level: compare(results["apc32"]["tracking"][level], results["ppo"]["tracking"][level])
+                       for level in results["apc32"]["tracking"]}
+        methods = {c["method"] for c in comparisons.values()}
+        how = ("paired over the same seeded episodes" if methods == {"paired"} else
+               "Welch" if methods == {"welch"} else "paired where the episodes match, else Welch")
+        lines += ["", f"APC (latent 32) minus PPO, difference of means ± 95 % half-width ({how}):", "",
                   "| F [N] | tracking diff | APC better? | RMSE diff [m/s] | APC better? |", "|---|---|---|---|---|"]
-        for level in results["apc32"]["tracking"]:
-            c = compare(results["apc32"]["tracking"][level], results["ppo"]["tracking"][level])
+        for level, c in comparisons.items():
             lines.append(f"| {level} | {_fmt(c['tracking_diff'])} | {c['apc_better_tracking']} | "
                          f"{_fmt(c['rmse_diff'])} | {c['apc_better_rmse']} |")
-    (args.root / "EVALUATION.md").write_text("\n".join(lines) + "\n")
-    print("\n".join(lines))
-    return 0
+    return lines
 
 
 if __name__ == "__main__":

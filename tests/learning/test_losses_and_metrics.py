@@ -148,6 +148,32 @@ def test_mean_ci95():
     assert half == pytest.approx(1.96 * np.std([1.0, 2.0, 3.0, 4.0] * 10, ddof=1) / math.sqrt(40))
 
 
+def test_compare_pairs_the_same_seeded_episodes_and_falls_back_to_welch():
+    from apc_controller.evaluation.evaluate import compare
+
+    # per-episode values that vary a lot between episodes but differ by a constant 0.01 (tracking) and
+    # -0.02 m/s (RMSE; episode 3's PPO RMSE is NaN, so that pair is left out)
+    base = np.array([0.80, 0.90, 0.70, 0.95, 0.85])
+    rmse = np.array([0.30, 0.10, 0.40, 0.20, 0.25])
+    apc = {"seed": 7, "disturbance_n": 50.0, "per_episode_tracking": list(base + 0.01),
+           "per_episode_rmse": list(rmse - 0.02)}
+    ppo = {"seed": 7, "disturbance_n": 50.0, "per_episode_tracking": list(base),
+           "per_episode_rmse": [0.30, 0.10, 0.40, math.nan, 0.25]}
+    paired = compare(apc, ppo)
+    assert paired["method"] == "paired"
+    assert paired["tracking_diff"][0] == pytest.approx(0.01)
+    assert paired["tracking_diff"][1] == pytest.approx(0.0, abs=1e-12)  # a constant difference: no spread
+    assert paired["rmse_diff"][0] == pytest.approx(-0.02)
+    assert paired["apc_better_tracking"] and paired["apc_better_rmse"]
+    # other seeds: the episodes are not matched, so Welch's interval, which the spread swamps
+    welch = compare(apc, {**ppo, "seed": 8})
+    assert welch["method"] == "welch"
+    assert welch["tracking_diff"][0] == pytest.approx(0.01)
+    expected_half = 1.96 * math.sqrt(2 * np.var(base, ddof=1) / 5)
+    assert welch["tracking_diff"][1] == pytest.approx(expected_half)
+    assert not welch["apc_better_tracking"]
+
+
 def test_config_overrides_set_fields_and_refuse_unknown_names():
     from apc_controller.learning.config import apply_override, make_config
 

@@ -265,6 +265,35 @@ def test_evaluate_script_prints_a_teacher_table_and_refuses_an_unknown_config(sm
     assert bad.returncode == 2 and "unknown training configuration 'apc33'" in bad.stderr
 
 
+def test_evaluate_report_only_rebuilds_the_tables_from_stored_results(tmp_path):
+    """--report-only evaluates nothing: EVALUATION.md from the shipped evaluation.json files, with the
+    APC - PPO difference paired (the same seeded episodes); results of different settings are refused."""
+    import subprocess
+    import sys
+
+    from apc_controller.evaluation.evaluate import compare
+
+    for name in ("apc32", "ppo"):
+        (tmp_path / name).mkdir()
+        shutil.copy(REPO / "policies" / name / "manifest.json", tmp_path / name)
+        shutil.copy(REPO / "policies" / name / "evaluation.json", tmp_path / name)
+    command = [sys.executable, str(REPO / "scripts" / "evaluate.py"), "--root", str(tmp_path), "--report-only"]
+    result = subprocess.run(command, capture_output=True, text=True, timeout=120)
+    assert result.returncode == 0, result.stderr[-2000:]
+    report = (tmp_path / "EVALUATION.md").read_text()
+    assert "paired over the same seeded episodes" in report and "--report-only" in report
+    stored = {n: json.loads((tmp_path / n / "evaluation.json").read_text()) for n in ("apc32", "ppo")}
+    expected = compare(stored["apc32"]["tracking"]["50"], stored["ppo"]["tracking"]["50"])
+    mean, half = expected["tracking_diff"]
+    assert f"| 50 | {mean:.3f} ± {half:.3f} |" in report
+    for name in ("apc32", "ppo"):  # nothing but the report written
+        assert (tmp_path / name / "manifest.json").read_bytes() == (REPO / "policies" / name / "manifest.json").read_bytes()
+    stored["ppo"]["seed"] += 1
+    (tmp_path / "ppo" / "evaluation.json").write_text(json.dumps(stored["ppo"]))
+    bad = subprocess.run(command, capture_output=True, text=True, timeout=120)
+    assert bad.returncode == 2 and "different settings" in bad.stderr
+
+
 def test_scenario_evaluation_replays_the_ros_behaviour_tests(smoke_bundles):
     from apc_controller.evaluation.evaluate import PUSH_DIRECTIONS, evaluate_scenarios
 

@@ -248,10 +248,30 @@ def evaluate_scenarios(bundle: PolicyBundle, episodes: int = 32, seed: int = 200
     return result
 
 
+def _paired(apc: dict, ppo: dict) -> bool:
+    """Whether two tracking results ran the same seeded episodes (same commands and disturbances)."""
+    return (apc.get("seed") is not None and apc.get("seed") == ppo.get("seed")
+            and apc.get("disturbance_n") == ppo.get("disturbance_n")
+            and len(apc["per_episode_tracking"]) == len(ppo["per_episode_tracking"]))
+
+
 def compare(apc: dict, ppo: dict) -> dict:
-    """APC minus PPO on tracking (higher better) and steady RMSE (lower better), with 95 % half-widths."""
-    d_track = _difference_ci95(np.array(apc["per_episode_tracking"]), np.array(ppo["per_episode_tracking"]))
+    """APC minus PPO on tracking (higher better) and steady RMSE (lower better), with 95 % half-widths.
+
+    When both ran the same seeded episodes (evaluate_tracking with one seed and level) the difference
+    is paired, episode by episode (mean_ci95 of the per-episode differences; an RMSE pair counts where
+    both are finite): the episodes share commands and disturbances, so most of the between-episode
+    spread cancels. Otherwise Welch's two-sample interval. ``method`` says which."""
+    a_track, p_track = np.array(apc["per_episode_tracking"]), np.array(ppo["per_episode_tracking"])
     a_rmse, p_rmse = np.array(apc["per_episode_rmse"]), np.array(ppo["per_episode_rmse"])
-    d_rmse = _difference_ci95(a_rmse[np.isfinite(a_rmse)], p_rmse[np.isfinite(p_rmse)])
-    return {"tracking_diff": d_track, "rmse_diff": d_rmse,
+    if _paired(apc, ppo):
+        both = np.isfinite(a_rmse) & np.isfinite(p_rmse)
+        d_track = metrics.mean_ci95(a_track - p_track)
+        d_rmse = metrics.mean_ci95(a_rmse[both] - p_rmse[both])
+        method = "paired"
+    else:
+        d_track = _difference_ci95(a_track, p_track)
+        d_rmse = _difference_ci95(a_rmse[np.isfinite(a_rmse)], p_rmse[np.isfinite(p_rmse)])
+        method = "welch"
+    return {"tracking_diff": d_track, "rmse_diff": d_rmse, "method": method,
             "apc_better_tracking": d_track[0] > d_track[1], "apc_better_rmse": -d_rmse[0] > d_rmse[1]}
