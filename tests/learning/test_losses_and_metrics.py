@@ -172,6 +172,8 @@ def test_compare_pairs_the_same_seeded_episodes_and_falls_back_to_welch():
     expected_half = 1.96 * math.sqrt(2 * np.var(base, ddof=1) / 5)
     assert welch["tracking_diff"][1] == pytest.approx(expected_half)
     assert not welch["apc_better_tracking"]
+    # forces applied elsewhere (a diagnostic run) are other episodes too
+    assert compare(apc, {**ppo, "disturbance_application": "centre"})["method"] == "welch"
 
 
 def test_config_overrides_set_fields_and_refuse_unknown_names():

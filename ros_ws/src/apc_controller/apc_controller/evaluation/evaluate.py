@@ -107,9 +107,11 @@ def rollout(bundle: PolicyBundle | TeacherPolicy, cfg: EnvConfig, episodes: int,
 
 
 def evaluate_tracking(bundle: PolicyBundle | TeacherPolicy, disturbance_n: float, episodes: int = 50, seed: int = 0,
-                      nthread: int | None = None) -> dict:
-    """Tracking metrics at one disturbance level; per-episode values for confidence intervals."""
-    cfg = dataclasses.replace(EnvConfig(), disturbance_max_n=disturbance_n, fault_probability=0.0)
+                      nthread: int | None = None, disturbance_application: str = "random_point") -> dict:
+    """Tracking metrics at one disturbance level; per-episode values for confidence intervals.
+    ``disturbance_application`` "centre" (no torque) is a diagnostic; the protocol's is the default."""
+    cfg = dataclasses.replace(EnvConfig(), disturbance_max_n=disturbance_n, fault_probability=0.0,
+                              disturbance_application=disturbance_application)
     rec = rollout(bundle, cfg, episodes, seed, nthread)
     alive = rec["alive"].astype(bool)
     tracking = metrics.normalised_tracking(rec["r_vel"], rec["r_ang"]) * alive
@@ -121,6 +123,7 @@ def evaluate_tracking(bundle: PolicyBundle | TeacherPolicy, disturbance_n: float
                                                        steady[:, e]) for e in range(episodes)])
     result = {
         "disturbance_n": disturbance_n, "episodes": episodes, "seed": seed,
+        "disturbance_application": disturbance_application,
         "terminated_episodes": int((~alive[-1]).sum()),
         "tracking": metrics.mean_ci95(per_episode_tracking),
         "total_reward_per_step": metrics.mean_ci95((rec["r_total"] * alive).mean(0)),
@@ -252,6 +255,7 @@ def _paired(apc: dict, ppo: dict) -> bool:
     """Whether two tracking results ran the same seeded episodes (same commands and disturbances)."""
     return (apc.get("seed") is not None and apc.get("seed") == ppo.get("seed")
             and apc.get("disturbance_n") == ppo.get("disturbance_n")
+            and apc.get("disturbance_application", "random_point") == ppo.get("disturbance_application", "random_point")
             and len(apc["per_episode_tracking"]) == len(ppo["per_episode_tracking"]))
 
 
