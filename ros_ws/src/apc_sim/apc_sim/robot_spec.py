@@ -64,7 +64,8 @@ THRUSTER_MOUNT_OUTBOARD_M: float = 0.07
 # A 30 deg cant was tried (policies/README.md): vy became controllable, the overall scores did not
 # clearly improve within the 60 min budget; at the shipped thrust weight it followed x and z less and
 # overturned more under pushes; 15 deg left vy ignored and scored slightly (inside the CIs) above the
-# shipped geometry (eighth session). Changing it invalidates every trained policy.
+# shipped geometry (eighth session), and a second seed of it gained nothing (ninth). Changing it
+# invalidates every trained policy.
 THRUSTER_CANT_OUTWARD_RAD: float = 0.0
 # Downward pitch of each thrust axis below the trunk's x at the nominal pose (0 = horizontal, the
 # shipped geometry; NOMINAL thigh angle = the axis fixed along the thigh frame's x, as in the throwaway
