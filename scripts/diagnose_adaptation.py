@@ -24,8 +24,6 @@ import sys
 from pathlib import Path
 
 import numpy as np
-import torch
-from tensordict import TensorDict
 
 from apc_controller.evaluation.evaluate import TeacherPolicy, compare, evaluate_tracking
 from apc_controller.learning.bundle import PolicyBundle
@@ -53,10 +51,7 @@ def thrust_sensitivity(teacher: TeacherPolicy, seed: int = 3) -> dict[str, tuple
         env.close()
 
     def summed_thrust_n(p: np.ndarray) -> np.ndarray:
-        td = TensorDict({"policy": torch.as_tensor(obs, dtype=torch.float32),
-                         "privileged": torch.as_tensor(p, dtype=torch.float32)}, batch_size=[SENSITIVITY_ENVS])
-        with torch.no_grad():
-            actions = teacher.actor(td).numpy()
+        actions = controller.step(obs, p).actions  # the evaluation's own teacher step, p swapped
         return spec.THRUST_ACTION_SCALE_N * actions[:, :spec.NUM_THRUSTERS].sum(1)
 
     base = summed_thrust_n(privileged)
