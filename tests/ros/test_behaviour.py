@@ -23,6 +23,13 @@ from apc_sim.observation import quat_wxyz_to_rotmat
 
 from ._probe import stamp_s
 
+# The probe publishes /cmd_vel at 100 Hz of WALL time while the lockstep simulator runs 2-4x faster
+# than real time, so apc_node's default 0.5 s (sim time) /cmd_vel timeout is only 125-250 ms of wall
+# time: a probe starved of CPU on this shared 2-core machine for that long makes the policy follow a
+# zero command for a moment (seen: cmd_vel_timeouts_total 1 under load). That is the harness's
+# timing, not the behaviour these tests are about (as in test_parity): a long timeout here.
+APC_PARAMS = {"cmd_vel_timeout_s": 5.0}
+
 
 def _mean_vx(probe, t0, t1):
     odom = probe.window("/odom", t0, t1)
@@ -40,18 +47,18 @@ def _first_truth(probe, predicate, what):
     return wait_for(find, timeout=60, what=what)
 
 
-def _start(stack, probe, trained_bundle, **cmd) -> float:
+def _start(stack, probe, trained_bundle, **cmd):
     """Bring up controller and simulator, then reset both once every participant has matched.
 
     DDS discovery takes seconds here while lockstep runs at several times real time, so without the
     reset the first seconds of sim time would be missed by the probe (or run on a zero command).
-    Returns the sim time of the reset: the tests' clocks start there.
+    Returns the sim time of the reset (the tests' clocks start there) and the sim_node process.
     """
     probe.set_cmd_vel(**cmd)
-    stack.apc(trained_bundle)
+    stack.apc(trained_bundle, **APC_PARAMS)
     wait_for(lambda: probe.cmd_vel_pub.get_subscription_count() > 0, timeout=60,
              what="apc_node subscribed to the probe's /cmd_vel")
-    stack.sim()
+    sim = stack.sim()
     probe.wait_sim_time(0.5, timeout=120)
     wait_for(lambda: probe.latest("/odom") is not None and probe.latest("/apc/actuator_cmd") is not None,
              timeout=60, what="the probe receiving /odom and the controller's commands")
@@ -62,7 +69,7 @@ def _start(stack, probe, trained_bundle, **cmd) -> float:
     assert probe.call(Trigger, "/sim/reset", Trigger.Request()).success
     t0 = probe.sim_time()
     assert probe.call(Trigger, "/apc_node/reset", Trigger.Request()).success
-    return t0
+    return t0, sim
 
 
 def _diagnostics(probe) -> dict[str, str]:
@@ -71,16 +78,25 @@ def _diagnostics(probe) -> dict[str, str]:
     return {kv.key: kv.value for kv in m.status[0].values} if m else {}
 
 
+def _loop_events(probe, sim) -> str:
+    """What the control loop went through (for failure messages): apc_node's event counts, sim watchdog."""
+    d = _diagnostics(probe)
+    counts = {k: d.get(k) for k in ("cmd_vel_timeouts_total", "missed_ticks_total", "stale_events_total",
+                                    "deadline_misses_total", "compute_max_ms")}
+    watchdog = sum("watchdog: no valid" in line for line in sim.lines)
+    return f"apc_node {counts}; sim watchdog trips {watchdog}"
+
+
 def test_forward_command_is_tracked(stack, probe, trained_bundle):
-    t0 = _start(stack, probe, trained_bundle, vx=0.5)
+    t0, sim = _start(stack, probe, trained_bundle, vx=0.5)
     probe.wait_sim_time(t0 + 3.6, timeout=180)
     v = _mean_vx(probe, t0 + 3.0, t0 + 3.5)
     print(f"body velocity over 3.0-3.5 s: {v.round(3).tolist()} (command vx 0.5)")
-    assert abs(v[0] - 0.5) < 0.1, f"vx {v[0]:.3f} m/s after 3 s, commanded 0.5"
+    assert abs(v[0] - 0.5) < 0.1, f"vx {v[0]:.3f} m/s after 3 s, commanded 0.5 ({_loop_events(probe, sim)})"
 
 
 def test_lateral_disturbance_is_estimated(stack, probe, trained_bundle):
-    t0 = _start(stack, probe, trained_bundle)
+    t0, _ = _start(stack, probe, trained_bundle)
     probe.wait_sim_time(t0 + 2.0, timeout=180)
     o = probe.latest("/odom").pose.pose.orientation
     lateral = quat_wxyz_to_rotmat(np.array([o.w, o.x, o.y, o.z]))[:, 1]  # base_link y in odom
@@ -107,7 +123,7 @@ def test_lateral_disturbance_is_estimated(stack, probe, trained_bundle):
     "changes the motion; on this checkout the FR estimate 1 s after the failure was 0.30 in one of three "
     "runs (identified) and 0.69-0.71 in two; the assertion stays as the issue states it"))
 def test_thruster_failure_is_detected(stack, probe, trained_bundle):
-    t0 = _start(stack, probe, trained_bundle, vx=0.5)
+    t0, _ = _start(stack, probe, trained_bundle, vx=0.5)
     probe.wait_sim_time(t0 + 2.0, timeout=180)
     index = 1  # FR
     resp = probe.call(InjectFault, "/sim/inject_fault", InjectFault.Request(thruster_index=index, health=0.0))
@@ -127,9 +143,9 @@ def test_thruster_failure_is_detected(stack, probe, trained_bundle):
 
 
 def test_tracking_recovers_after_controller_restart(stack, probe, trained_bundle):
-    stack.sim()
+    sim = stack.sim()
     probe.set_cmd_vel(vx=0.5)
-    apc = stack.apc(trained_bundle)
+    apc = stack.apc(trained_bundle, **APC_PARAMS)
     probe.wait_sim_time(3.0, timeout=180)
     apc.kill()
     t_kill = probe.sim_time()
@@ -139,7 +155,7 @@ def test_tracking_recovers_after_controller_restart(stack, probe, trained_bundle
         return stamp_s(m) > t_kill and max(abs(x) for x in m.thrusts_n) < 0.05
     wait_for(thrust_zero, timeout=60, what="thrust feedback to decay to zero")
     diagnostics_before = probe.count("/diagnostics")
-    stack.apc(trained_bundle)
+    stack.apc(trained_bundle, **APC_PARAMS)
     t_first = wait_for(lambda: next((stamp_s(c) for c in probe.messages("/apc/actuator_cmd")
                                      if stamp_s(c) > t_kill + 0.2), None), timeout=120,
                        what="commands from the restarted controller")
@@ -151,4 +167,5 @@ def test_tracking_recovers_after_controller_restart(stack, probe, trained_bundle
     probe.wait_sim_time(t_restart + 3.6, timeout=180)
     v = _mean_vx(probe, t_restart + 3.0, t_restart + 3.5)
     print(f"body velocity 3 s after the restart: {v.round(3).tolist()}")
-    assert abs(v[0] - 0.5) < 0.1
+    assert abs(v[0] - 0.5) < 0.1, (f"vx {v[0]:.3f} m/s 3 s after the restart (sim {t_restart:.2f} s: first "
+                                   f"command {t_first:.2f} s), commanded 0.5 ({_loop_events(probe, sim)})")
