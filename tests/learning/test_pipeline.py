@@ -361,3 +361,43 @@ def test_a_new_student_trains_for_a_shipped_bundle_and_keeps_its_actor(smoke_bun
     refused = subprocess.run(command + ["--teacher-bundle", str(tampered), "--runs", str(tmp_path / "runs_t")],
                              capture_output=True, text=True, timeout=120)
     assert refused.returncode == 2 and "tampered" in refused.stderr and not (tmp_path / "runs_t").exists()
+
+
+def test_command_response_holds_each_command_and_reports_the_steady_velocity(smoke_bundles):
+    """evaluate_command_response: the shipped apc32 swims forward / backward on a held +-1 m/s command
+    (its response has the command's sign and most of its size), errors are response - command, and a
+    teacher checkpoint (privileged path) runs too."""
+    from apc_controller.evaluation.evaluate import TeacherPolicy, evaluate_command_response
+    from apc_controller.learning.config import make_config
+
+    commands = np.array([[1.0, 0.0, 0.0, 0.0], [-1.0, 0.0, 0.0, 0.0]])
+    shipped = REPO / "policies" / "apc32"
+    if (shipped / "manifest.json").exists():
+        rows = evaluate_command_response(PolicyBundle(shipped), commands, episodes=2, seed=1, duration_s=4.0,
+                                         settle_s=3.0, nthread=1)
+        assert [r["command"] for r in rows] == commands.tolist()
+        assert rows[0]["response"][0] > 0.7 and rows[1]["response"][0] < -0.7
+        for r in rows:
+            np.testing.assert_allclose(np.subtract(r["response"], r["command"]), r["error"])
+            assert r["terminated"] == 0 and r["linear_error_mps"] >= abs(r["error"][0]) - 1e-9
+    teacher = TeacherPolicy(make_config("apc32_smoke"), smoke_bundles["runs"] / "apc32_smoke" / "stage1" / "checkpoint.pt")
+    rows = evaluate_command_response(teacher, commands[:1], episodes=2, seed=1, duration_s=1.0, settle_s=0.5, nthread=1)
+    assert len(rows) == 1 and rows[0]["episodes"] == 2
+    assert np.isfinite(rows[0]["linear_error_mps"]) or rows[0]["terminated"] == 2  # nan only if none survived
+    with pytest.raises(ValueError, match="commands must be"):
+        evaluate_command_response(teacher, np.zeros((2, 3)))
+
+
+def test_command_response_script_prints_a_table_and_needs_a_policy(smoke_bundles):
+    import subprocess
+    import sys
+
+    script = [sys.executable, str(REPO / "scripts" / "command_response.py")]
+    ok = subprocess.run(script + [str(smoke_bundles["apc32"]), "--episodes", "1"], capture_output=True, text=True,
+                        timeout=300)
+    assert ok.returncode == 0, ok.stderr[-2000:]
+    assert "| (+0.00, +0.00, +0.00, +0.00) |" in ok.stdout and "| (+0.00, -0.50, +0.00, +0.00) |" in ok.stdout
+    none = subprocess.run(script, capture_output=True, text=True, timeout=120)
+    assert none.returncode == 2 and "at least one bundle" in none.stderr
+    bad = subprocess.run(script + ["/nonexistent/bundle"], capture_output=True, text=True, timeout=120)
+    assert bad.returncode == 2 and "[command_response]" in bad.stderr

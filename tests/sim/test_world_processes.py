@@ -273,3 +273,23 @@ def test_lateral_command_mix_replaces_the_configured_fraction_with_pure_sideways
     np.testing.assert_array_equal(mixed[~sideways], uniform[~sideways])
     with pytest.raises(ValueError, match="lateral_command_probability"):
         EnvConfig(lateral_command_probability=1.5).validate()
+
+
+def test_zero_command_mix_replaces_the_configured_fraction_with_hold_station_commands():
+    from apc_sim import world_processes as world
+    from apc_sim.env_config import EnvConfig
+
+    count = 20000
+    uniform = world.sample_commands(np.random.default_rng(7), EnvConfig(), count)
+    mixed = world.sample_commands(np.random.default_rng(7), EnvConfig(zero_command_probability=0.2), count)
+    still = (mixed == 0.0).all(axis=1)
+    assert abs(still.mean() - 0.2) < 0.015
+    np.testing.assert_array_equal(mixed[~still], uniform[~still])  # the others are the uniform draw
+    # after the sideways mix: a command can be drawn sideways and then zeroed, never the reverse
+    both = world.sample_commands(np.random.default_rng(7), EnvConfig(lateral_command_probability=0.3,
+                                                                     zero_command_probability=0.2), count)
+    sideways = (both[:, [0, 2, 3]] == 0.0).all(axis=1) & (both[:, 1] != 0.0)
+    assert abs((both == 0.0).all(axis=1).mean() - 0.2) < 0.015
+    assert abs(sideways.mean() - 0.3 * 0.8) < 0.015
+    with pytest.raises(ValueError, match="zero_command_probability"):
+        EnvConfig(zero_command_probability=-0.1).validate()

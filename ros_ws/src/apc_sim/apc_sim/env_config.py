@@ -48,6 +48,11 @@ class EnvConfig:
     # so that following vy is rewarded without the other axes' noise (world_processes.sample_commands).
     # 0 = Table I's uniform commands (the evaluation always uses those).
     lateral_command_probability: float = 0.0
+    # Training-only as well: the probability that a resampled command is all zero (hold station), drawn
+    # after the sideways mix. Under Table I's 4-D uniform draw a command near zero on every axis is rare,
+    # and the shipped apc32 drifts backwards at 0.22 m/s when told to hold still
+    # (scripts/command_response.py). 0 = Table I's commands, the same random stream.
+    zero_command_probability: float = 0.0
     noise: NoiseConfig = field(default_factory=NoiseConfig)
     # World processes (Sec. IV-B): every period a new disturbance and a fault draw per thruster.
     world_period_s: float = 4.0
@@ -101,6 +106,8 @@ class EnvConfig:
             raise ValueError(f"command_resample_s must be > 0, got {self.command_resample_s}")
         if not 0.0 <= self.lateral_command_probability <= 1.0:
             raise ValueError(f"lateral_command_probability must be in [0, 1], got {self.lateral_command_probability}")
+        if not 0.0 <= self.zero_command_probability <= 1.0:
+            raise ValueError(f"zero_command_probability must be in [0, 1], got {self.zero_command_probability}")
         if not self.disturbance_max_n >= 0:
             raise ValueError(f"disturbance_max_n must be >= 0 N, got {self.disturbance_max_n}")
         if self.disturbance_application not in ("random_point", "centre"):

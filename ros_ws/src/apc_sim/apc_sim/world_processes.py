@@ -61,7 +61,8 @@ class Scenario:
 def sample_commands(rng: np.random.Generator, cfg: EnvConfig, count: int) -> np.ndarray:
     """Uniform commands (count, 4) over Table I's ranges; with ``cfg.lateral_command_probability`` > 0,
     that fraction (drawn per command) is replaced by pure sideways commands (0, vy, 0, 0) with |vy| in
-    the upper half of the vy range. At 0 the random stream is exactly that of the uniform draw."""
+    the upper half of the vy range; with ``cfg.zero_command_probability`` > 0, that fraction (drawn
+    after) becomes all zero (hold station). At 0 the random stream is exactly that of the uniform draw."""
     low, high = cfg.commands.as_bounds()
     commands = rng.uniform(low, high, size=(count, 4))
     if cfg.lateral_command_probability > 0:
@@ -71,6 +72,8 @@ def sample_commands(rng: np.random.Generator, cfg: EnvConfig, count: int) -> np.
         magnitude = rng.uniform(0.5, 1.0, size=count) * bound
         commands[lateral] = 0.0
         commands[lateral, 1] = (sign * magnitude)[lateral]
+    if cfg.zero_command_probability > 0:
+        commands[rng.random(count) < cfg.zero_command_probability] = 0.0
     return commands
 
 

@@ -197,6 +197,53 @@ def _push_force_world_n(env: BatchedAmphibiousEnv, axis: int, sign: float) -> np
     return sign * SCENARIO_PUSH_N * direction / np.linalg.norm(direction, axis=1, keepdims=True)
 
 
+def evaluate_command_response(bundle: PolicyBundle | TeacherPolicy, commands: np.ndarray, episodes: int = 8,
+                              seed: int = 3000, duration_s: float = 10.0, settle_s: float = 5.0,
+                              nthread: int | None = None) -> list[dict]:
+    """The steady response to held commands: what the aggregate tracking score hides (a dead zone, a
+    drift when told to hold still, an axis ignored). Each row of ``commands`` (vx, vy, vz, yaw rate;
+    body frame) is held from the reset for ``duration_s`` in ``episodes`` seeded episodes (noise and
+    thruster lag on, no disturbance, no faults); the body velocity and yaw rate are averaged from
+    ``settle_s`` on. Per command: the mean response (vx, vy, vz [m/s], yaw rate [rad/s]), its error
+    from the command, and the mean speed of the linear error (m/s). Terminated episodes are left out
+    of the means (``terminated`` counts them)."""
+    commands = np.atleast_2d(np.asarray(commands, dtype=float))
+    if commands.shape[1] != 4 or not np.all(np.isfinite(commands)):
+        raise ValueError(f"commands must be finite rows of (vx, vy, vz, yaw rate), got shape {commands.shape}")
+    cfg = dataclasses.replace(EnvConfig(), disturbance_max_n=0.0, fault_probability=0.0,
+                              command_resample_s=1000.0, episode_length_s=duration_s + 1.0)
+    count = len(commands) * episodes
+    held = np.repeat(commands, episodes, axis=0)
+    env = BatchedAmphibiousEnv(count, cfg, seed=seed, nthread=nthread)
+    controller = bundle.controller(count)
+    env.set_commands(held)
+    obs, alive = env.obs, np.ones(count, dtype=bool)
+    response, samples = np.zeros((count, 4)), 0
+    try:
+        for t in range(int(round(duration_s / spec.POLICY_DT_S))):
+            out = (controller.step(obs, env.privileged) if getattr(controller, "needs_privileged", False)
+                   else controller.step(obs))
+            obs, _, terminated, _, info = env.step(out.actions)
+            alive &= ~terminated
+            if t * spec.POLICY_DT_S >= settle_s:
+                response[:, :3] += info["base_lin_vel_mps"]
+                response[:, 3] += info["base_ang_vel_radps"][:, 2]
+                samples += 1
+    finally:
+        env.close()
+    response /= max(samples, 1)
+    rows = []
+    for i, command in enumerate(commands):
+        episode = slice(i * episodes, (i + 1) * episodes)
+        ok = alive[episode]
+        mean = response[episode][ok].mean(axis=0) if ok.any() else np.full(4, np.nan)
+        error = response[episode][ok] - command
+        rows.append({"command": command.tolist(), "response": mean.tolist(), "error": (mean - command).tolist(),
+                     "linear_error_mps": float(np.linalg.norm(error[:, :3], axis=1).mean()) if ok.any() else float("nan"),
+                     "terminated": int((~ok).sum()), "episodes": episodes})
+    return rows
+
+
 def evaluate_scenarios(bundle: PolicyBundle, episodes: int = 32, seed: int = 2000,
                        nthread: int | None = None) -> dict:
     """Issue 5's scripted ROS behaviour tests (tests/ros/test_behaviour.py) replayed over many seeded
