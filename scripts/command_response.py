@@ -43,7 +43,7 @@ def table(name: str, rows: list[dict]) -> str:
         fmt = lambda v: "(" + ", ".join(f"{x:+.2f}" for x in v) + ")"  # noqa: E731
         dead = f" ({row['terminated']} of {row['episodes']} terminated)" if row["terminated"] else ""
         lines.append(f"| {fmt(row['command'])} | {fmt(row['response'])} | {fmt(row['error'])} | "
-                     f"{row['linear_error_mps']:.3f}{dead} |")
+                     f"{row['linear_error_mps']:.3f} ± {row['linear_error_ci95_mps']:.3f}{dead} |")
     return "\n".join(lines)
 
 

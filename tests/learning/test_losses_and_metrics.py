@@ -146,6 +146,10 @@ def test_mean_ci95():
     mean, half = metrics.mean_ci95(np.array([1.0, 2.0, 3.0, 4.0] * 10))
     assert mean == pytest.approx(2.5)
     assert half == pytest.approx(1.96 * np.std([1.0, 2.0, 3.0, 4.0] * 10, ddof=1) / math.sqrt(40))
+    # small samples take Student's t (8 values: 7 degrees of freedom, 2.365), not the normal 1.96
+    eight = np.arange(8.0)
+    assert metrics.mean_ci95(eight)[1] == pytest.approx(2.365 * np.std(eight, ddof=1) / math.sqrt(8))
+    assert metrics.mean_ci95(np.arange(30.0))[1] == pytest.approx(2.045 * np.std(np.arange(30.0), ddof=1) / math.sqrt(30))
 
 
 def test_compare_pairs_the_same_seeded_episodes_and_falls_back_to_welch():

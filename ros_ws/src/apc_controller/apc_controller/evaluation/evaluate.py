@@ -205,8 +205,8 @@ def evaluate_command_response(bundle: PolicyBundle | TeacherPolicy, commands: np
     body frame) is held from the reset for ``duration_s`` in ``episodes`` seeded episodes (noise and
     thruster lag on, no disturbance, no faults); the body velocity and yaw rate are averaged from
     ``settle_s`` on. Per command: the mean response (vx, vy, vz [m/s], yaw rate [rad/s]), its error
-    from the command, and the mean speed of the linear error (m/s). Terminated episodes are left out
-    of the means (``terminated`` counts them)."""
+    from the command, and the mean speed of the linear error [m/s] with its 95 % CI half-width over
+    episodes. Terminated episodes are left out of the means (``terminated`` counts them)."""
     commands = np.atleast_2d(np.asarray(commands, dtype=float))
     if commands.shape[1] != 4 or not np.all(np.isfinite(commands)):
         raise ValueError(f"commands must be finite rows of (vx, vy, vz, yaw rate), got shape {commands.shape}")
@@ -237,9 +237,10 @@ def evaluate_command_response(bundle: PolicyBundle | TeacherPolicy, commands: np
         episode = slice(i * episodes, (i + 1) * episodes)
         ok = alive[episode]
         mean = response[episode][ok].mean(axis=0) if ok.any() else np.full(4, np.nan)
-        error = response[episode][ok] - command
+        speed_error = np.linalg.norm(response[episode][ok, :3] - command[:3], axis=1)
+        linear_error = metrics.mean_ci95(speed_error) if ok.any() else (float("nan"), float("nan"))
         rows.append({"command": command.tolist(), "response": mean.tolist(), "error": (mean - command).tolist(),
-                     "linear_error_mps": float(np.linalg.norm(error[:, :3], axis=1).mean()) if ok.any() else float("nan"),
+                     "linear_error_mps": linear_error[0], "linear_error_ci95_mps": linear_error[1],
                      "terminated": int((~ok).sum()), "episodes": episodes})
     return rows
 

@@ -15,14 +15,20 @@ from apc_sim.reward import velocity_terms_per_axis
 FAULT_THRESHOLD = 0.5
 
 
+# Student-t 0.975 quantiles by degrees of freedom 1..29 (index = dof; no scipy here); 1.96 beyond.
+T_975_BY_DOF = (math.nan, 12.706, 4.303, 3.182, 2.776, 2.571, 2.447, 2.365, 2.306, 2.262, 2.228, 2.201, 2.179,
+                2.160, 2.145, 2.131, 2.120, 2.110, 2.101, 2.093, 2.086, 2.080, 2.074, 2.069, 2.064, 2.060,
+                2.056, 2.052, 2.048, 2.045)
+
+
 def mean_ci95(values: np.ndarray) -> tuple[float, float]:
-    """Mean and the half-width of its 95 % confidence interval (normal approximation, t for small n)."""
+    """Mean and the half-width of its 95 % confidence interval (Student t up to 30 values, normal beyond)."""
     values = np.asarray(values, float).ravel()
     if values.size == 0:
         return math.nan, math.nan
     if values.size == 1:
         return float(values[0]), math.inf
-    t = {2: 12.71, 3: 4.30, 4: 3.18, 5: 2.78, 10: 2.26, 20: 2.09, 30: 2.05}.get(values.size, 1.96 if values.size > 30 else 2.1)
+    t = T_975_BY_DOF[values.size - 1] if values.size <= len(T_975_BY_DOF) else 1.96
     return float(values.mean()), float(t * values.std(ddof=1) / math.sqrt(values.size))
 
 
