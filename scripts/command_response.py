@@ -4,6 +4,7 @@
   python scripts/command_response.py policies/apc32 policies/ppo
   python scripts/command_response.py --teacher runs/apc32/stage1/checkpoint.pt --config apc32
   python scripts/command_response.py policies/apc32 --json response.json --episodes 16
+  python scripts/command_response.py policies/apc32 policies/ppo --push-n 50 0 0   # against a held 50 N force
 
 The tracking score averages over random 4-D commands, so a policy that drifts when told to hold still,
 has a dead zone around zero or ignores an axis can still score 0.9. This holds each command of
@@ -56,6 +57,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--episodes", type=int, default=8, help="seeded episodes per command")
     parser.add_argument("--seed", type=int, default=3000)
     parser.add_argument("--threads", type=int, default=1, help="MuJoCo threads")
+    parser.add_argument("--push-n", type=float, nargs=3, default=None, metavar=("FX", "FY", "FZ"),
+                        help="a world-frame force [N] held at the trunk centre from the reset (a current)")
     parser.add_argument("--json", type=Path, default=None, help="also write the rows here")
     args = parser.parse_args(argv)
     if not args.bundles and not args.teacher:
@@ -74,11 +77,13 @@ def main(argv: list[str] | None = None) -> int:
     results = {}
     for name, policy in policies:
         rows = evaluate_command_response(policy, commands, episodes=args.episodes, seed=args.seed,
-                                         nthread=args.threads)
+                                         push_world_n=args.push_n, nthread=args.threads)
         results[name] = rows
-        print(table(name, rows), end="\n\n", flush=True)
+        title = name if args.push_n is None else f"{name}, held push {args.push_n} N (world)"
+        print(table(title, rows), end="\n\n", flush=True)
     if args.json:
-        args.json.write_text(json.dumps({"episodes": args.episodes, "seed": args.seed, "results": results}, indent=1))
+        args.json.write_text(json.dumps({"episodes": args.episodes, "seed": args.seed, "push_world_n": args.push_n,
+                                         "results": results}, indent=1))
     return 0
 
 

@@ -384,6 +384,9 @@ def test_command_response_holds_each_command_and_reports_the_steady_velocity(smo
     rows = evaluate_command_response(teacher, commands[:1], episodes=2, seed=1, duration_s=1.0, settle_s=0.5, nthread=1)
     assert len(rows) == 1 and rows[0]["episodes"] == 2
     assert np.isfinite(rows[0]["linear_error_mps"]) or rows[0]["terminated"] == 2  # nan only if none survived
+    pushed = evaluate_command_response(teacher, commands[:1], episodes=2, seed=1, duration_s=1.0, settle_s=0.5,
+                                       push_world_n=(80.0, 0.0, 0.0), nthread=1)
+    assert not np.allclose(pushed[0]["response"], rows[0]["response"])  # the held force acts
     with pytest.raises(ValueError, match="commands must be"):
         evaluate_command_response(teacher, np.zeros((2, 3)))
 

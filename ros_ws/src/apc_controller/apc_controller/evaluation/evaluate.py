@@ -199,6 +199,7 @@ def _push_force_world_n(env: BatchedAmphibiousEnv, axis: int, sign: float) -> np
 
 def evaluate_command_response(bundle: PolicyBundle | TeacherPolicy, commands: np.ndarray, episodes: int = 8,
                               seed: int = 3000, duration_s: float = 10.0, settle_s: float = 5.0,
+                              push_world_n: tuple[float, float, float] | None = None,
                               nthread: int | None = None) -> list[dict]:
     """The steady response to held commands: what the aggregate tracking score hides (a dead zone, a
     drift when told to hold still, an axis ignored). Each row of ``commands`` (vx, vy, vz, yaw rate;
@@ -206,7 +207,9 @@ def evaluate_command_response(bundle: PolicyBundle | TeacherPolicy, commands: np
     thruster lag on, no disturbance, no faults); the body velocity and yaw rate are averaged from
     ``settle_s`` on. Per command: the mean response (vx, vy, vz [m/s], yaw rate [rad/s]), its error
     from the command, and the mean speed of the linear error [m/s] with its 95 % CI half-width over
-    episodes. Terminated episodes are left out of the means (``terminated`` counts them)."""
+    episodes. Terminated episodes are left out of the means (``terminated`` counts them).
+    ``push_world_n``: a world-frame force [N] held at the trunk centre from the reset (a steady current:
+    does the policy hold its velocity against it?); None = no force."""
     commands = np.atleast_2d(np.asarray(commands, dtype=float))
     if commands.shape[1] != 4 or not np.all(np.isfinite(commands)):
         raise ValueError(f"commands must be finite rows of (vx, vy, vz, yaw rate), got shape {commands.shape}")
@@ -217,6 +220,8 @@ def evaluate_command_response(bundle: PolicyBundle | TeacherPolicy, commands: np
     env = BatchedAmphibiousEnv(count, cfg, seed=seed, nthread=nthread)
     controller = bundle.controller(count)
     env.set_commands(held)
+    if push_world_n is not None:
+        env.set_disturbance(np.tile(np.asarray(push_world_n, float), (count, 1)))
     obs, alive = env.obs, np.ones(count, dtype=bool)
     response, samples = np.zeros((count, 4)), 0
     try:
