@@ -8,7 +8,8 @@
 
 The tracking score averages over random 4-D commands, so a policy that drifts when told to hold still,
 has a dead zone around zero or ignores an axis can still score 0.9. This holds each command of
-COMMANDS from the reset for 10 s in seeded episodes (noise and thruster lag on, no disturbance) and
+COMMANDS from the reset for 10 s in seeded episodes (noise and thruster lag on, no disturbance unless
+--push-n) and
 prints the mean body velocity / yaw rate from 5 s on (evaluate.evaluate_command_response).
 
 Measured (2026-12-14, policies/README.md tenth session, 8 episodes per command): told to hold still, the

@@ -51,7 +51,7 @@ class TeacherPolicy:
 
 class TeacherController:
     """Step interface of :class:`~apc_controller.learning.bundle.BundleController`, plus the privileged
-    vector (``rollout`` passes it when ``needs_privileged``)."""
+    vector (``_step`` passes it when ``needs_privileged``)."""
 
     needs_privileged = True
 
@@ -64,6 +64,13 @@ class TeacherController:
                          "privileged": torch.as_tensor(np.asarray(privileged, np.float32))},
                         batch_size=[len(obs)])
         return PolicyOutput(self.actor(td).numpy().astype(np.float64), None, None, None)
+
+
+def _step(controller, obs: np.ndarray, env: BatchedAmphibiousEnv) -> PolicyOutput:
+    """One controller step; a teacher (``needs_privileged``) also gets the env's true privileged vector."""
+    if getattr(controller, "needs_privileged", False):
+        return controller.step(obs, env.privileged)
+    return controller.step(obs)
 
 
 def rollout(bundle: PolicyBundle | TeacherPolicy, cfg: EnvConfig, episodes: int, seed: int,
@@ -84,8 +91,7 @@ def rollout(bundle: PolicyBundle | TeacherPolicy, cfg: EnvConfig, episodes: int,
                 for env_id, (fault_step, thruster) in enumerate(fault_schedule):
                     if t == fault_step:
                         env.thrusters.set_health(env_id, thruster, 0.0)
-            out = (controller.step(obs, env.privileged) if getattr(controller, "needs_privileged", False)
-                   else controller.step(obs))
+            out = _step(controller, obs, env)
             rec["commands"][t] = env.commands
             rec["disturbance_world"][t] = env.disturbance_force_world_n
             rec["disturbance_body"][t] = env.disturbance_force_body_n
@@ -226,8 +232,7 @@ def evaluate_command_response(bundle: PolicyBundle | TeacherPolicy, commands: np
     response, samples = np.zeros((count, 4)), 0
     try:
         for t in range(int(round(duration_s / spec.POLICY_DT_S))):
-            out = (controller.step(obs, env.privileged) if getattr(controller, "needs_privileged", False)
-                   else controller.step(obs))
+            out = _step(controller, obs, env)
             obs, _, terminated, _, info = env.step(out.actions)
             alive &= ~terminated
             if t * spec.POLICY_DT_S >= settle_s:
