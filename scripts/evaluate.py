@@ -3,13 +3,14 @@
 
   python scripts/evaluate.py                       # every bundle in policies/, 50 episodes per level
   python scripts/evaluate.py --policies apc32 ppo --episodes 50 --levels 0 50 80
-  python scripts/evaluate.py --teacher runs/apc32/stage1/checkpoint.pt --config apc32 [--set ...]
+  python scripts/evaluate.py --teacher runs/apc32/stage1/checkpoint.pt --config apc32 [--set ...] [--json out.json]
   python scripts/evaluate.py --report-only         # rebuild EVALUATION.md from the stored evaluation.json
 
 Writes policies/<name>/evaluation.json, adds "final_metrics" to each manifest, and regenerates
 policies/EVALUATION.md (the tables quoted in policies/README.md).
 --teacher evaluates a stage-1 checkpoint with its teacher encoder on the true privileged vector (before
-any student exists; same protocol) and only prints; --config / --set must match the run's (train.py's).
+any student exists; same protocol) and only prints (and, with --json, writes its per-episode results for
+scripts/compare_results.py); --config / --set must match the run's (train.py's).
 --report-only runs nothing: it rebuilds EVALUATION.md from each bundle's evaluation.json (its protocol
 line from what those files record), e.g. after a change to how the tables are made.
 """
@@ -76,6 +77,9 @@ def evaluate_teacher(args: argparse.Namespace) -> int:
         print(f"| {level} | {_fmt(r['tracking'])} | {_fmt(r['velocity_rmse_steady_mps'])} | "
               f"{r['terminated_episodes']} |")
     print("\n" + "\n".join(tracking_tables({"teacher": result})))
+    if args.json is not None:  # evaluation.json's shape, so compare_results.py pairs it with a bundle's
+        args.json.write_text(json.dumps({"teacher": str(args.teacher), "config": args.config, "set": args.set,
+                                         "episodes": args.episodes, "seed": args.seed, **result}, indent=1))
     return 0
 
 
@@ -98,9 +102,13 @@ def main() -> int:
                         help=f"with --teacher: the run's config ({', '.join(KNOWN_CONFIGS)}, each also _smoke)")
     parser.add_argument("--set", action="append", default=[], metavar="STAGE.FIELD=VALUE",
                         help="with --teacher: the run's train.py --set overrides (repeatable)")
+    parser.add_argument("--json", type=Path, default=None,
+                        help="with --teacher: also write the results (per episode) to this file")
     parser.add_argument("--report-only", action="store_true",
                         help="rebuild EVALUATION.md from the bundles' evaluation.json files, evaluating nothing")
     args = parser.parse_args()
+    if args.json is not None and args.teacher is None:
+        parser.error("--json goes with --teacher (a bundle's results go to its evaluation.json)")
     if args.teacher is not None:
         try:
             return evaluate_teacher(args)

@@ -28,8 +28,8 @@ import torch
 
 from apc_controller.learning.bundle import BundleError, PolicyBundle, export_bundle
 from apc_controller.learning.config import KNOWN_CONFIGS, apply_override, make_config
-from apc_controller.learning.runners import (build_student, load_frozen_actor, safe_load, train_stage1,
-                                              train_stage2)
+from apc_controller.learning.runners import (build_student, load_frozen_actor, phase_env_configs, safe_load,
+                                              train_stage1, train_stage2)
 from apc_controller.learning.models import Predictor
 
 REPO = Path(__file__).resolve().parents[1]
@@ -108,6 +108,10 @@ def main() -> int:
             apply_override(cfg, assignment)
         except ValueError as error:
             parser.error(str(error))
+    try:  # a bad final phase is refused now, not when training reaches it
+        phase_env_configs(cfg.stage1)
+    except ValueError as error:
+        parser.error(str(error))
     run_dir = args.runs / cfg.name
     teacher_dir = args.runs / cfg.teacher_from if cfg.teacher_from else run_dir
     export_dir = args.export or REPO / "policies" / cfg.name

@@ -251,18 +251,56 @@ def test_teacher_evaluation_runs_a_stage1_checkpoint_on_the_true_privileged_vect
     assert sum(result["tracking_deficit"].values()) == pytest.approx(1.0 - result["tracking"][0], abs=1e-9)
 
 
-def test_evaluate_script_prints_a_teacher_table_and_refuses_an_unknown_config(smoke_bundles):
+def test_evaluate_script_prints_a_teacher_table_and_refuses_an_unknown_config(smoke_bundles, tmp_path):
     import subprocess
     import sys
 
     checkpoint = smoke_bundles["runs"] / "apc32_smoke" / "stage1" / "checkpoint.pt"
     command = [sys.executable, str(REPO / "scripts" / "evaluate.py"), "--teacher", str(checkpoint),
                "--episodes", "2", "--levels", "0", "--threads", "1"]
-    result = subprocess.run(command + ["--config", "apc32_smoke"], capture_output=True, text=True, timeout=120)
+    out = tmp_path / "teacher.json"
+    result = subprocess.run(command + ["--config", "apc32_smoke", "--json", str(out)], capture_output=True,
+                            text=True, timeout=120)
     assert result.returncode == 0, result.stderr[-2000:]
     assert "| 0 | " in result.stdout and "| teacher | 0 |" in result.stdout and "yaw_rate" in result.stdout
+    written = json.loads(out.read_text())
+    assert written["seed"] == 1000 and len(written["tracking"]["0"]["per_episode_tracking"]) == 2
+    assert f"| 0 | {written['tracking']['0']['tracking'][0]:.3f} ± " in result.stdout
     bad = subprocess.run(command + ["--config", "apc33"], capture_output=True, text=True, timeout=120)
     assert bad.returncode == 2 and "unknown training configuration 'apc33'" in bad.stderr
+    no_teacher = subprocess.run([sys.executable, str(REPO / "scripts" / "evaluate.py"), "--json", str(out)],
+                                capture_output=True, text=True, timeout=120)
+    assert no_teacher.returncode == 2 and "--json goes with --teacher" in no_teacher.stderr
+
+
+def test_compare_results_pairs_two_evaluations_of_the_same_episodes(tmp_path):
+    """compare_results.py prints evaluate.compare's A - B per common level: paired for the shipped
+    bundles (same seeded episodes), Welch once the seeds differ; unreadable input exits 2."""
+    import subprocess
+    import sys
+
+    from apc_controller.evaluation.evaluate import compare
+
+    script = [sys.executable, str(REPO / "scripts" / "compare_results.py")]
+    apc, ppo = REPO / "policies" / "apc32", REPO / "policies" / "ppo"
+    result = subprocess.run(script + [str(apc), str(ppo)], capture_output=True, text=True, timeout=120)
+    assert result.returncode == 0, result.stderr[-2000:]
+    stored = {p.name: json.loads((p / "evaluation.json").read_text())["tracking"] for p in (apc, ppo)}
+    for level in ("0", "50", "80"):
+        diff = compare(stored["apc32"][level], stored["ppo"][level])
+        (d_track, h_track), (d_rmse, h_rmse) = diff["tracking_diff"], diff["rmse_diff"]
+        assert f"| {d_track:+.3f} ± {h_track:.3f} | {d_rmse:+.3f} ± {h_rmse:.3f} |" in result.stdout
+    assert result.stdout.count("| paired |") == 3
+    other = json.loads((ppo / "evaluation.json").read_text())
+    other["tracking"] = {"50": {**other["tracking"]["50"], "seed": 7}}  # another episode set, one level
+    (tmp_path / "other.json").write_text(json.dumps(other))
+    welch = subprocess.run(script + [str(apc), str(tmp_path / "other.json")], capture_output=True, text=True,
+                           timeout=120)
+    assert welch.returncode == 0 and "| welch |" in welch.stdout and "| 0 |" not in welch.stdout
+    (tmp_path / "broken.json").write_text('{"tracking": {"0": {"tracking": [0.9, 0.01]}}}')
+    for bad in (tmp_path / "broken.json", tmp_path / "missing.json", REPO / "README.md"):
+        refused = subprocess.run(script + [str(bad), str(ppo)], capture_output=True, text=True, timeout=120)
+        assert refused.returncode == 2 and "[compare_results]" in refused.stderr, refused.stderr
 
 
 def test_evaluate_report_only_rebuilds_the_tables_from_stored_results(tmp_path):

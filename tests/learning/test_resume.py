@@ -77,3 +77,45 @@ def test_stage2_resumed_after_an_interruption_equals_the_straight_run(straight_r
                               resume=True, nthread=1, quiet=True)
     assert resumed.iterations == straight.iterations == 4
     _assert_same_tensors(safe_load(straight.checkpoint), safe_load(resumed.checkpoint), ("student", "predictor"))
+
+
+def _with_final_phase(cfg, from_iteration: int = 2):
+    """A final phase with a much heavier thrust weight (every step's reward changes, so the weights must)."""
+    cfg.stage1 = dataclasses.replace(cfg.stage1, final_phase_from_iteration=from_iteration,
+                                     final_phase_env_overrides={"thrust_penalty": 0.05})
+    return cfg
+
+
+def test_a_final_phase_equals_resuming_the_first_phase_under_its_config(straight_run, tmp_path):
+    """Stage 1 with a final phase from iteration 2 = two iterations of the plain run resumed under the
+    final phase's EnvConfig (the running episodes carried over), and differs from the plain run."""
+    _, plain, _ = straight_run
+    phased = train_stage1(_with_final_phase(_smoke()), tmp_path / "phased", resume=False, nthread=1, quiet=True)
+    two = _smoke()
+    two.stage1 = dataclasses.replace(two.stage1, max_iterations=2)
+    train_stage1(two, tmp_path / "split", resume=False, nthread=1, quiet=True)
+    then = _smoke()
+    then.stage1 = dataclasses.replace(then.stage1, env_overrides={**then.stage1.env_overrides, "thrust_penalty": 0.05})
+    resumed = train_stage1(then, tmp_path / "split", resume=True, nthread=1, quiet=True)
+    assert phased.iterations == resumed.iterations == 4
+    a, b = safe_load(phased.checkpoint), safe_load(resumed.checkpoint)
+    _assert_same_tensors(a, b, ("actor_state_dict", "critic_state_dict"))
+    c = safe_load(plain.checkpoint)
+    assert any(not torch.equal(t, c["actor_state_dict"][name]) for name, t in a["actor_state_dict"].items())
+
+
+def test_a_final_phase_that_would_rebuild_the_env_is_refused_before_training(tmp_path):
+    from apc_controller.learning.runners import phase_env_configs
+
+    cfg = _smoke()
+    cfg.stage1 = dataclasses.replace(cfg.stage1, final_phase_from_iteration=1,
+                                     final_phase_env_overrides={"episode_length_s": 5.0})
+    with pytest.raises(ValueError, match="cannot change episode_length_s"):
+        train_stage1(cfg, tmp_path, resume=False, nthread=1, quiet=True)
+    assert not (tmp_path / "stage1" / "checkpoint.pt").exists()
+    cfg.stage1.final_phase_env_overrides = {"zero_command_probability": 1.5}
+    with pytest.raises(ValueError, match="zero_command_probability must be in"):
+        phase_env_configs(cfg.stage1)
+    cfg.stage1.final_phase_env_overrides = {"zero_command_probability": 0.2}
+    first, final = phase_env_configs(cfg.stage1)
+    assert first.zero_command_probability == 0.0 and final.zero_command_probability == 0.2

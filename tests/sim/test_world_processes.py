@@ -293,3 +293,26 @@ def test_zero_command_mix_replaces_the_configured_fraction_with_hold_station_com
     assert abs(sideways.mean() - 0.3 * 0.8) < 0.015
     with pytest.raises(ValueError, match="zero_command_probability"):
         EnvConfig(zero_command_probability=-0.1).validate()
+
+
+def test_set_task_config_changes_the_draws_from_then_on_and_refuses_a_rebuild(make_env):
+    """A curriculum's next phase: commands resampled after set_task_config follow the new config (here
+    all zero); the running episodes keep their state; a field the env was built from is refused."""
+    import dataclasses
+
+    env = make_env(8, quiet_cfg(), scenario=None)
+    before = env.commands.copy()
+    assert not (before == 0.0).all()
+    state = env.state.copy()
+    env.set_task_config(dataclasses.replace(env.cfg, zero_command_probability=1.0))
+    np.testing.assert_array_equal(env.state, state)
+    np.testing.assert_array_equal(env.commands, before)  # nothing redrawn yet
+    env.reset(np.arange(8))
+    assert (env.commands == 0.0).all()
+    kept = env.cfg
+    for change in ({"episode_length_s": 5.0}, {"spawn_height_m": 1.0}, {"thruster_time_constant_s": 0.2}):
+        with pytest.raises(ValueError, match="cannot change " + next(iter(change))):
+            env.set_task_config(dataclasses.replace(kept, **change))
+        assert env.cfg is kept
+    with pytest.raises(ValueError, match="zero_command_probability"):
+        env.set_task_config(dataclasses.replace(kept, zero_command_probability=2.0))

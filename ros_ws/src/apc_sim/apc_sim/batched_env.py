@@ -131,6 +131,23 @@ class BatchedAmphibiousEnv:
         state["nonfinite_action_count"] = self.nonfinite_action_count
         return state
 
+    # EnvConfig fields the env is built from (the model, the thrusters' lag, the episode clock):
+    # set_task_config may not change them.
+    BUILD_FIELDS: tuple[str, ...] = ("water", "spawn_height_m", "floor_contact", "thruster_time_constant_s",
+                                     "episode_length_s")
+
+    def set_task_config(self, cfg: EnvConfig) -> None:
+        """Go on under ``cfg`` from the next step (a training curriculum's next phase): the commands,
+        forces and faults drawn from then on, the reward weights and the noise follow it; the running
+        episodes keep their state. ValueError (nothing changed) if ``cfg`` is invalid or differs in a
+        field of :attr:`BUILD_FIELDS`."""
+        cfg.validate()
+        changed = [name for name in self.BUILD_FIELDS if getattr(cfg, name) != getattr(self.cfg, name)]
+        if changed:
+            raise ValueError(f"set_task_config cannot change {', '.join(changed)}: the env was built from "
+                             f"them (make a new env)")
+        self.cfg = cfg
+
     def set_state(self, state: dict) -> None:
         """Restore :meth:`get_state`'s result; ValueError (and nothing changed) if it does not fit."""
         try:

@@ -78,6 +78,11 @@ class AmphibiousVecEnv(VecEnv):
         return {"env": self.env.get_state(), "episode_sums": {k: v.copy() for k, v in self._episode_sums.items()},
                 "episode_tracking": self._episode_tracking.copy()}
 
+    def set_task_config(self, cfg: EnvConfig) -> None:
+        """:meth:`BatchedAmphibiousEnv.set_task_config` (a curriculum's next phase)."""
+        self.env.set_task_config(cfg)
+        self.cfg = self.env.cfg
+
     def set_state(self, state: dict) -> None:
         """Restore :meth:`get_state`'s result (ValueError if it does not fit this env)."""
         self.env.set_state(state["env"])

@@ -25,7 +25,18 @@ class Stage1Config:
     max_iterations: int = 3000
     chunk_iterations: int = 10  # progress/checkpoint granularity
     env_overrides: dict = field(default_factory=dict)  # EnvConfig fields
+    # A last phase under other EnvConfig fields (a curriculum's end): from this iteration on, training
+    # runs with env_overrides updated by final_phase_env_overrides, the running episodes carried over
+    # (BatchedAmphibiousEnv.set_task_config). None = one phase.
+    final_phase_from_iteration: int | None = None
+    final_phase_env_overrides: dict = field(default_factory=dict)
     runner: dict = field(default_factory=dict)
+
+    def phase_env_overrides(self, iteration: int) -> dict:
+        """The EnvConfig overrides training uses at ``iteration``."""
+        if self.final_phase_from_iteration is not None and iteration >= self.final_phase_from_iteration:
+            return {**self.env_overrides, **self.final_phase_env_overrides}
+        return self.env_overrides
 
 
 @dataclass

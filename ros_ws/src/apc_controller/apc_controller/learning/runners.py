@@ -27,6 +27,7 @@ from torch.utils.tensorboard import SummaryWriter
 from tqdm import tqdm
 
 from apc_sim import robot_spec as spec
+from apc_sim.batched_env import BatchedAmphibiousEnv
 from apc_sim.vec_env import AmphibiousVecEnv
 
 from apc_controller.learning.bundle import PolicyBundle, dummy_observations
@@ -130,15 +131,34 @@ def prune_snapshots(stage_dir: Path, every: int = SNAPSHOT_EVERY_ITERATIONS) -> 
             snapshot.unlink()
 
 
+def phase_env_configs(stage1) -> list:
+    """The EnvConfig of stage 1's first phase and, with a final phase, of that one; ValueError if the
+    final phase is invalid or would change what the env is built from (found before training, not at
+    the switch)."""
+    first = make_env_config(stage1.env_overrides)
+    if stage1.final_phase_from_iteration is None:
+        return [first]
+    try:
+        final = make_env_config(stage1.phase_env_overrides(stage1.final_phase_from_iteration))
+        final.validate()
+    except (TypeError, ValueError) as error:  # TypeError: no such EnvConfig field
+        raise ValueError(f"stage1.final_phase_env_overrides: {error}") from None
+    changed = [name for name in BatchedAmphibiousEnv.BUILD_FIELDS if getattr(final, name) != getattr(first, name)]
+    if changed:
+        raise ValueError(f"stage1.final_phase_env_overrides cannot change {', '.join(changed)} (the env is built "
+                         f"from them)")
+    return [first, final]
+
+
 def train_stage1(cfg: TrainConfig, out_dir: Path, resume: bool = True, nthread: int | None = None,
                  quiet: bool = False) -> StageResult:
     """Teacher encoder + policy with rsl-rl's PPO. Returns where the checkpoint is."""
     stage_dir = out_dir / "stage1"
     stage_dir.mkdir(parents=True, exist_ok=True)
     checkpoint, progress_file = stage_dir / "checkpoint.pt", stage_dir / "progress.json"
+    phase_configs = phase_env_configs(cfg.stage1)  # checked before any training
     torch.manual_seed(cfg.seed)
-    env = AmphibiousVecEnv(cfg.stage1.num_envs, make_env_config(cfg.stage1.env_overrides), seed=cfg.seed,
-                           nthread=nthread)
+    env = AmphibiousVecEnv(cfg.stage1.num_envs, phase_configs[0], seed=cfg.seed, nthread=nthread)
     runner_cfg = copy.deepcopy(cfg.stage1.runner)  # the runner mutates its cfg
     log_file = open(stage_dir / "rsl_rl_console.log", "a")
     with contextlib.redirect_stdout(log_file):  # rsl-rl prints every iteration; keep the console for tqdm
@@ -155,6 +175,12 @@ def train_stage1(cfg: TrainConfig, out_dir: Path, resume: bool = True, nthread: 
     try:
         while progress["iterations"] < cfg.stage1.max_iterations and progress["wall_time_s"] < budget_s:
             chunk = min(cfg.stage1.chunk_iterations, cfg.stage1.max_iterations - progress["iterations"])
+            final_from = cfg.stage1.final_phase_from_iteration
+            if final_from is not None and progress["iterations"] >= final_from:
+                if env.cfg is not phase_configs[1]:
+                    env.set_task_config(phase_configs[1])
+            elif final_from is not None:  # a chunk ends at the phase boundary
+                chunk = min(chunk, final_from - progress["iterations"])
             start = time.monotonic()
             with contextlib.redirect_stdout(log_file):
                 runner.learn(chunk)
