@@ -11,17 +11,17 @@ mkdir -p runs
 export OMP_NUM_THREADS=1
 T="python scripts/train.py --threads 1 --quiet"
 (
-  # stage 1 stops at max_iterations (3000 = 18.4 M env steps, 31.9 min here beside the other lane) or the
-  # budget, whichever comes first; stage 2 runs its 1300 iterations (its learning-rate schedule) with the
-  # larger student, 49-53 min beside the other lane (capped at 75 min): 81.3 min as the shipped apc32
-  # was run. Alone, `python scripts/train.py --config apc32 --threads 2` takes 55-61 min (28.3 + 27-32)
-  $T --config apc32 --stage1-minutes "${APC_STAGE1_MIN:-50}" "$@"
+  # stage 1 stops at max_iterations (5000 = 30.7 M env steps: 3000 on Table I's commands, then 2000 with a
+  # 20 % hold-station mix) or the budget, whichever comes first; stage 2 runs its 1300 iterations (its
+  # learning-rate schedule) with the larger student, about 30-50 min beside the other lane (capped at
+  # 75 min). Times as the shipped bundles were run: policies/README.md.
+  $T --config apc32 --stage1-minutes "${APC_STAGE1_MIN:-70}" "$@"
   # apc32's stage 1 with other students: in this lane, after apc32, so that its stage 1 is finished
   $T --config apc32_wo_re "$@"   # the same 1300-iteration stage 2 without reconstruction
   $T --config apc32_paper_student "$@"   # the paper's own (smaller) student, for the comparison
 ) > runs/lane_a.log 2>&1 &
 (
-  $T --config ppo --stage1-minutes "${APC_STAGE1_MIN:-50}" "$@"
+  $T --config ppo --stage1-minutes "${APC_STAGE1_MIN:-70}" "$@"   # the same 5000 iterations
   $T --config apc64 --stage1-minutes "${APC_ABLATION_STAGE1_MIN:-15}" "$@"   # stage 2: 300 iterations
   $T --config apc16 --stage1-minutes "${APC_ABLATION_STAGE1_MIN:-15}" "$@"   # stage 2: 300 iterations
 ) > runs/lane_b.log 2>&1 &

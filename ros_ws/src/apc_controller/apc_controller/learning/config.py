@@ -19,17 +19,22 @@ class Stage1Config:
     """Teacher encoder + policy by PPO."""
 
     num_envs: int = 256
-    # A cap: 3000 iterations took 28.3 min alone (MuJoCo on 2 threads, torch on 1) and 31.9 min beside a
-    # second single-threaded training on this 2-core machine (policies/README.md).
-    wall_time_min: float = 33.0  # training stops at this budget or at max_iterations
-    max_iterations: int = 3000
+    # A cap: 3000 iterations took 21.4-28.3 min alone (MuJoCo on 2 threads, torch on 1) and 31.9 min
+    # beside a second single-threaded training on this 2-core machine; 5000 take 35-47 min alone
+    # (policies/README.md).
+    wall_time_min: float = 55.0  # training stops at this budget or at max_iterations
+    max_iterations: int = 5000
     chunk_iterations: int = 10  # progress/checkpoint granularity
     env_overrides: dict = field(default_factory=dict)  # EnvConfig fields
     # A last phase under other EnvConfig fields (a curriculum's end): from this iteration on, training
     # runs with env_overrides updated by final_phase_env_overrides, the running episodes carried over
-    # (BatchedAmphibiousEnv.set_task_config). None = one phase.
-    final_phase_from_iteration: int | None = None
-    final_phase_env_overrides: dict = field(default_factory=dict)
+    # (BatchedAmphibiousEnv.set_task_config). None = one phase. The default: 3000 iterations on Table
+    # I's commands, then 2000 with a fifth of the resampled commands "hold station" (all zero). Measured
+    # on apc32's seed 1 (teacher on the true p, policies/README.md, eleventh session): told to hold still
+    # it drifts at 0.15 instead of 0.24 m/s, tracks +0.011 / +0.009 better at 0 / 50 N (paired), and
+    # answers 0.5 m/s with 0.51 (a 20 % mix from the start: 0.64, not shipped).
+    final_phase_from_iteration: int | None = 3000
+    final_phase_env_overrides: dict = field(default_factory=lambda: {"zero_command_probability": 0.2})
     runner: dict = field(default_factory=dict)
 
     def phase_env_overrides(self, iteration: int) -> dict:
