@@ -27,7 +27,8 @@ import numpy as np
 
 from apc_controller.evaluation.evaluate import (PUSH_DIRECTIONS, SCENARIO_PUSH_ERROR_BAR_N, SCENARIO_VX_MPS,
                                                  SCENARIO_VX_TOLERANCE_MPS, THRUST_BANDS_N, TeacherPolicy, compare,
-                                                 evaluate_faults, evaluate_scenarios, evaluate_tracking)
+                                                 evaluate_command_response, evaluate_faults, evaluate_scenarios,
+                                                 evaluate_tracking)
 from apc_controller.evaluation.metrics import TRACKING_TERMS
 from apc_controller.learning.bundle import MANIFEST_FILE, PolicyBundle
 from apc_controller.learning.config import KNOWN_CONFIGS, apply_override, make_config
@@ -93,7 +94,8 @@ def main() -> int:
                         help="episodes of the fault-detection run (one failure each; a binary outcome, so it "
                              "needs more episodes than the tracking runs for a usable confidence interval)")
     parser.add_argument("--scenario-episodes", type=int, default=32,
-                        help="episodes per scripted scenario (issue 5's ROS behaviour tests, batched)")
+                        help="episodes per scripted scenario (issue 5's ROS behaviour tests, batched) and of the "
+                             "hold-still run")
     parser.add_argument("--seed", type=int, default=1000)
     parser.add_argument("--threads", type=int, default=None)
     parser.add_argument("--teacher", type=Path, default=None, metavar="CHECKPOINT",
@@ -144,6 +146,8 @@ def evaluate_bundle(args: argparse.Namespace, name: str) -> dict:
         result["tracking"][f"{level:g}"] = evaluate_tracking(bundle, level, args.episodes, args.seed, args.threads)
     result["faults"] = evaluate_faults(bundle, args.fault_episodes, args.seed + 1, 50.0, args.threads)
     result["scenarios"] = evaluate_scenarios(bundle, args.scenario_episodes, args.seed + 2, args.threads)
+    result["hold_still"] = evaluate_command_response(bundle, np.zeros((1, 4)), args.scenario_episodes, args.seed + 3,
+                                                     nthread=args.threads)[0]
     result["eval_wall_time_s"] = time.monotonic() - start
     (args.root / name / "evaluation.json").write_text(json.dumps(result, indent=1))
     manifest_path = args.root / name / MANIFEST_FILE
@@ -153,6 +157,7 @@ def evaluate_bundle(args: argparse.Namespace, name: str) -> dict:
         for level, r in result["tracking"].items()}
     manifest["final_metrics"]["faults"] = result["faults"]
     manifest["final_metrics"]["scenarios"] = result["scenarios"]
+    manifest["final_metrics"]["hold_still"] = result["hold_still"]
     manifest_path.write_text(json.dumps(manifest, indent=1))
     print(f"[evaluate] {name}: done in {result['eval_wall_time_s']:.0f} s", flush=True)
     return result
@@ -235,6 +240,17 @@ def report(results: dict[str, dict], args: argparse.Namespace) -> list[str]:
         if pushes:
             lines.append(f"| {name} | " + " | ".join(_fmt(p) for p in pushes)
                          + f" | {np.mean([p[0] for p in pushes]):.2f} |")
+    held = {name: result["hold_still"] for name, result in results.items() if "hold_still" in result}
+    if held:
+        lines += ["", f"Told to hold still: every command zero from the reset, {protocol['scenario_episodes']} seeded "
+                  "episodes, noise and thruster lag on, no disturbance (`evaluate_command_response`, as "
+                  "`scripts/command_response.py`); mean body velocity and yaw rate over 5-10 s, and the mean drift "
+                  "speed ± 95 % half-width.", "",
+                  "| policy | vx [m/s] | vy [m/s] | vz [m/s] | yaw rate [rad/s] | drift speed [m/s] |",
+                  "|---|---|---|---|---|---|"]
+        for name, row in held.items():
+            lines.append(f"| {name} | " + " | ".join(f"{v:+.3f}" for v in row["response"])
+                         + f" | {row['linear_error_mps']:.3f} ± {row['linear_error_ci95_mps']:.3f} |")
     if "apc32" in results and "ppo" in results:
         comparisons = {level: compare(results["apc32"]["tracking"][level], results["ppo"]["tracking"][level])
                        for level in results["apc32"]["tracking"]}

@@ -303,6 +303,30 @@ def test_compare_results_pairs_two_evaluations_of_the_same_episodes(tmp_path):
         assert refused.returncode == 2 and "[compare_results]" in refused.stderr, refused.stderr
 
 
+def test_evaluate_script_writes_results_manifest_metrics_and_the_hold_still_table(smoke_bundles, tmp_path):
+    """evaluate.py on a (smoke) bundle: evaluation.json, the manifest's final_metrics and EVALUATION.md
+    agree, including the hold-still run (every command zero)."""
+    import subprocess
+    import sys
+
+    shutil.copytree(smoke_bundles["apc32"], tmp_path / "apc32")
+    command = [sys.executable, str(REPO / "scripts" / "evaluate.py"), "--root", str(tmp_path), "--episodes", "2",
+               "--levels", "0", "--fault-episodes", "2", "--scenario-episodes", "2", "--threads", "1"]
+    result = subprocess.run(command, capture_output=True, text=True, timeout=600)
+    assert result.returncode == 0, result.stderr[-2000:]
+    stored = json.loads((tmp_path / "apc32" / "evaluation.json").read_text())
+    held = stored["hold_still"]
+    assert held["command"] == [0.0, 0.0, 0.0, 0.0] and held["episodes"] == 2
+    # the mean drift speed over episodes is at least the speed of the mean drift (a mean of norms)
+    assert held["linear_error_mps"] >= float(np.linalg.norm(held["response"][:3])) - 1e-9
+    manifest = json.loads((tmp_path / "apc32" / "manifest.json").read_text())
+    assert manifest["final_metrics"]["hold_still"] == held
+    report = (tmp_path / "EVALUATION.md").read_text()
+    row = "| apc32 | " + " | ".join(f"{v:+.3f}" for v in held["response"])
+    assert "Told to hold still" in report and row in report
+    assert f"{held['linear_error_mps']:.3f} ± {held['linear_error_ci95_mps']:.3f} |" in report
+
+
 def test_evaluate_report_only_rebuilds_the_tables_from_stored_results(tmp_path):
     """--report-only evaluates nothing: EVALUATION.md from the shipped evaluation.json files, with the
     APC - PPO difference paired (the same seeded episodes); results of different settings are refused."""
