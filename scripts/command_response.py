@@ -12,9 +12,10 @@ COMMANDS from the reset for 10 s in seeded episodes (noise and thruster lag on, 
 --push-n) and
 prints the mean body velocity / yaw rate from 5 s on (evaluate.evaluate_command_response).
 
-Measured (2026-12-14, policies/README.md tenth session, 8 episodes per command): told to hold still, the
-shipped apc32 swims backwards at -0.22 m/s (ppo: -0.01 m/s, but rises at 0.16 m/s); apc32's vx response
-is S-shaped around zero (-0.25 -> -0.49, +0.25 -> +0.16 m/s); neither follows vy.
+Measured (policies/README.md, 8 episodes per command): told to hold still, the apc32 shipped until
+2026-12-14 swam backwards at -0.22 m/s (ppo: -0.01 m/s, but rises at 0.16 m/s), with an S-shaped vx response
+around zero (-0.25 -> -0.49, +0.25 -> +0.16 m/s); the apc32 of 2026-12-17 (a hold-station phase at the end
+of stage 1) drifts at -0.12 m/s (+0.25 -> +0.19, +0.5 -> +0.51); neither follows vy.
 """
 
 from __future__ import annotations

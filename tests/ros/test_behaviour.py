@@ -95,6 +95,22 @@ def test_forward_command_is_tracked(stack, probe, trained_bundle):
     assert abs(v[0] - 0.5) < 0.1, f"vx {v[0]:.3f} m/s after 3 s, commanded 0.5 ({_loop_events(probe, sim)})"
 
 
+# Told to hold still (every command zero), the shipped apc32 drifts at 0.136 +- 0.002 m/s over 5-10 s in 32
+# batched episodes (policies/EVALUATION.md, hold-still table); the apc32 shipped before 2026-12-17, trained
+# without the hold-station phase, drifted backwards at 0.23 m/s and would fail this bar.
+HOLD_STILL_DRIFT_BAR_MPS = 0.2
+
+
+def test_zero_command_holds_station(stack, probe, trained_bundle):
+    t0, sim = _start(stack, probe, trained_bundle)  # the probe publishes an all-zero /cmd_vel
+    probe.wait_sim_time(t0 + 10.1, timeout=240)
+    v = _mean_vx(probe, t0 + 5.0, t0 + 10.0)
+    drift = float(np.linalg.norm(v))
+    print(f"body velocity over 5-10 s with every command zero: {v.round(3).tolist()} (drift {drift:.3f} m/s)")
+    assert drift < HOLD_STILL_DRIFT_BAR_MPS, (f"drifts at {drift:.3f} m/s when told to hold still "
+                                              f"({_loop_events(probe, sim)})")
+
+
 def test_lateral_disturbance_is_estimated(stack, probe, trained_bundle):
     t0, _ = _start(stack, probe, trained_bundle)
     probe.wait_sim_time(t0 + 2.0, timeout=180)
@@ -118,10 +134,10 @@ def test_lateral_disturbance_is_estimated(stack, probe, trained_bundle):
 
 @pytest.mark.xfail(strict=False, reason=(
     "known shortfall of the shipped policies/apc32 (see policies/README.md): in the seeded batched-env "
-    "evaluation it identifies 91 % of thruster failures within 1 s (goal: 90 %), but this scripted one is "
+    "evaluation it identifies 90 % of thruster failures within 1 s (goal: 90 %), but this scripted one is "
     "near its limit: swimming at 0.5 m/s forward the FR thruster gives little thrust, so losing it barely "
-    "changes the motion; on this checkout the FR estimate 1 s after the failure was 0.30 in one of three "
-    "runs (identified) and 0.69-0.71 in two; the assertion stays as the issue states it"))
+    "changes the motion, and such failures are caught about half of the time (EVALUATION.md, by thrust "
+    "band); the assertion stays as the issue states it"))
 def test_thruster_failure_is_detected(stack, probe, trained_bundle):
     t0, _ = _start(stack, probe, trained_bundle, vx=0.5)
     probe.wait_sim_time(t0 + 2.0, timeout=180)
