@@ -46,7 +46,10 @@ class Stage1Config:
 
 @dataclass
 class Stage2Config:
-    """Student encoder + predictor, eqs. (4)-(5), policy and teacher frozen."""
+    """Student encoder + predictor, eqs. (4)-(5), policy and teacher frozen.
+
+    "The old apc32" in the comments below: the 3000-iteration actor shipped until 2026-12-17, on which
+    the stage-2 settings were measured."""
 
     num_envs: int = 256
     wall_time_min: float = 75.0  # a cap: the run is max_iterations long (the learning-rate schedule's length)
@@ -58,12 +61,12 @@ class Stage2Config:
     steps_per_iteration: int = 24
     epochs: int = 2
     # 12 mini-batches of 512: three times the optimiser steps of 4 x 1536 at the same cost per sample
-    # (8 min on the shipped teacher: force MAE 8.1 N vs 8.8 N at 50 N; policies/README.md).
+    # (8 min on the old apc32 teacher: force MAE 8.1 N vs 8.8 N at 50 N; policies/README.md).
     mini_batches: int = 12
     learning_rate: float = 1e-3
     # Cosine decay of both optimisers' learning rate from learning_rate to this at max_iterations (by
     # iteration: reproducible; set max_iterations to what the budget allows; None = constant). Measured on
-    # the shipped apc32 teacher, 1300 iterations each (policies/README.md): constant 1e-3 gave a force
+    # the old apc32 teacher, 1300 iterations each (policies/README.md): constant 1e-3 gave a force
     # MAE of 8.42 N at 50 N; decay to 1e-5 6.48-6.78 N (two seeds), to 1e-4 6.93 N.
     learning_rate_final: float | None = 1e-5
     alpha: float = 0.2
@@ -73,13 +76,13 @@ class Stage2Config:
     seed: int | None = None  # stage 2's own seed (student init, env); None = the configuration's seed + 1
     # DAgger-style aggregation: mini-batches are drawn from the samples of the last this-many
     # iterations (1 = only the batch just collected). Same number of gradient steps either way.
-    # Measured on the shipped apc32 actor, 1300 iterations each (policies/README.md): 1: force MAE
+    # Measured on the old apc32 actor, 1300 iterations each (policies/README.md): 1: force MAE
     # 6.56 N at 50 N, 69 % of failures identified; 4: 6.27 N, 74 %; 8: 6.33 N, 71 % and a held
     # lateral push estimated 10.7 N off (4: 7.8 N).
     replay_iterations: int = 4
     # The student's size. The paper's: Conv1d channels (32, 32) and a single Linear from the flattened
     # features to z' (student_channels=[32, 32], student_head_hidden_dims=[]). The default is wider
-    # (64, 64) with one hidden ELU layer of 128 in the head. Measured on the shipped apc32 actor, 1300
+    # (64, 64) with one hidden ELU layer of 128 in the head. Measured on the old apc32 actor, 1300
     # iterations each, stage-2 seed 2 (policies/README.md, sixth session): the paper's student 6.27 N force
     # MAE at 50 N and 74 % of failures identified within 1 s; (32, 32) + [128] 4.43 N and 87 %;
     # (64, 64) + [128] 3.98 N and 91 % (a second seed 3.98 N, 89 %), at 45.6 instead of 55.9 iterations/min
@@ -90,7 +93,7 @@ class Stage2Config:
     # at any step rather than only together with a new disturbance at the 4 s period boundary (in the
     # evaluation and on the ROS stack a thruster fails at an arbitrary time), and faults that recover
     # (mean 4 s): about 2.7x the onsets of permanent faults at 0.12 for less failed thruster-time.
-    # Measured on the shipped teacher, 13 min each (policies/README.md): permanent 0.12: 62.5 % of
+    # Measured on the old apc32 teacher, 13 min each (policies/README.md): permanent 0.12: 62.5 % of
     # failures identified, 9.05 N; 0.3 + recovery 1.0: 65.5 %, 8.63 N; 0.4 + recovery 1.0: 63.0 %, 9.17 N.
     # Disturbances up to 65 N per axis (stage 1 and the evaluation: 50 N): an L1 estimate shrinks
     # towards the inside of the training box, so a 50 N push on one axis sat at its edge; with the box
