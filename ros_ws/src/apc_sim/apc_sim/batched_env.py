@@ -136,16 +136,20 @@ class BatchedAmphibiousEnv:
     BUILD_FIELDS: tuple[str, ...] = ("water", "spawn_height_m", "floor_contact", "thruster_time_constant_s",
                                      "episode_length_s")
 
+    @classmethod
+    def check_task_change(cls, current: EnvConfig, new: EnvConfig) -> None:
+        """ValueError if ``new`` is invalid or differs from ``current`` in a field of :attr:`BUILD_FIELDS`
+        (what :meth:`set_task_config` accepts; a training run checks its phases with it before starting)."""
+        new.validate()
+        changed = [name for name in cls.BUILD_FIELDS if getattr(new, name) != getattr(current, name)]
+        if changed:
+            raise ValueError(f"cannot change {', '.join(changed)} without a new env (it is built from them)")
+
     def set_task_config(self, cfg: EnvConfig) -> None:
         """Go on under ``cfg`` from the next step (a training curriculum's next phase): the commands,
         forces and faults drawn from then on, the reward weights and the noise follow it; the running
-        episodes keep their state. ValueError (nothing changed) if ``cfg`` is invalid or differs in a
-        field of :attr:`BUILD_FIELDS`."""
-        cfg.validate()
-        changed = [name for name in self.BUILD_FIELDS if getattr(cfg, name) != getattr(self.cfg, name)]
-        if changed:
-            raise ValueError(f"set_task_config cannot change {', '.join(changed)}: the env was built from "
-                             f"them (make a new env)")
+        episodes keep their state. ValueError (nothing changed) as :meth:`check_task_change`."""
+        self.check_task_change(self.cfg, cfg)
         self.cfg = cfg
 
     def set_state(self, state: dict) -> None:

@@ -37,12 +37,6 @@ class Stage1Config:
     final_phase_env_overrides: dict = field(default_factory=lambda: {"zero_command_probability": 0.2})
     runner: dict = field(default_factory=dict)
 
-    def phase_env_overrides(self, iteration: int) -> dict:
-        """The EnvConfig overrides training uses at ``iteration``."""
-        if self.final_phase_from_iteration is not None and iteration >= self.final_phase_from_iteration:
-            return {**self.env_overrides, **self.final_phase_env_overrides}
-        return self.env_overrides
-
 
 @dataclass
 class Stage2Config:

@@ -139,14 +139,10 @@ def phase_env_configs(stage1) -> list:
     if stage1.final_phase_from_iteration is None:
         return [first]
     try:
-        final = make_env_config(stage1.phase_env_overrides(stage1.final_phase_from_iteration))
-        final.validate()
+        final = make_env_config({**stage1.env_overrides, **stage1.final_phase_env_overrides})
+        BatchedAmphibiousEnv.check_task_change(first, final)
     except (TypeError, ValueError) as error:  # TypeError: no such EnvConfig field
         raise ValueError(f"stage1.final_phase_env_overrides: {error}") from None
-    changed = [name for name in BatchedAmphibiousEnv.BUILD_FIELDS if getattr(final, name) != getattr(first, name)]
-    if changed:
-        raise ValueError(f"stage1.final_phase_env_overrides cannot change {', '.join(changed)} (the env is built "
-                         f"from them)")
     return [first, final]
 
 
@@ -173,11 +169,11 @@ def train_stage1(cfg: TrainConfig, out_dir: Path, resume: bool = True, nthread: 
     bar = tqdm(total=cfg.stage1.max_iterations, initial=progress["iterations"], desc=f"{cfg.name} stage 1",
                disable=quiet, unit="it")
     try:
+        final_from = cfg.stage1.final_phase_from_iteration
         while progress["iterations"] < cfg.stage1.max_iterations and progress["wall_time_s"] < budget_s:
             chunk = min(cfg.stage1.chunk_iterations, cfg.stage1.max_iterations - progress["iterations"])
-            final_from = cfg.stage1.final_phase_from_iteration
             if final_from is not None and progress["iterations"] >= final_from:
-                if env.cfg is not phase_configs[1]:
+                if env.cfg is not phase_configs[1]:  # once, here or on resuming past the boundary
                     env.set_task_config(phase_configs[1])
             elif final_from is not None:  # a chunk ends at the phase boundary
                 chunk = min(chunk, final_from - progress["iterations"])
