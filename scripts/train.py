@@ -90,6 +90,7 @@ def main() -> int:
     parser.add_argument("--seed", type=int, default=None)
     parser.add_argument("--quiet", action="store_true", help="no progress bar")
     args = parser.parse_args()
+    command_start = time.monotonic()
 
     cfg = make_config(args.config + ("_smoke" if args.smoke else ""))
     if args.seed is not None:
@@ -167,9 +168,13 @@ def main() -> int:
             student, predictor = build_student(cfg.latent_dim, cfg.stage2), Predictor(cfg.latent_dim)
             student.load_state_dict(state["student"])
             predictor.load_state_dict(state["predictor"])
+        # What this invocation cost end to end (building the envs and checkpoint writes included); the
+        # sum of the stages' wall_time_s only when the stages ran here, from scratch.
+        record["command_wall_time_s"] = time.monotonic() - command_start
         path = export_bundle(export_dir, actor, cfg.stage1.runner, cfg.kind, cfg.latent_dim, student, predictor,
                              record)
         print(f"[train] exported bundle -> {path}")
+    print(f"[train] this command took {(time.monotonic() - command_start) / 60:.1f} min")
     return 0
 
 

@@ -119,6 +119,9 @@ def _read_progress(path: Path) -> dict:
 
 
 SNAPSHOT_EVERY_ITERATIONS = 500
+# Stage 2's checkpoint holds the aggregation ring (about 290 MB with 4 slots); writing it every 10
+# iterations cost about 1 min of a 1300-iteration run. Resuming is exact from any checkpoint.
+STAGE2_CHECKPOINT_EVERY_ITERATIONS = 50
 
 
 def prune_snapshots(stage_dir: Path, every: int = SNAPSHOT_EVERY_ITERATIONS) -> None:
@@ -183,11 +186,11 @@ def train_stage1(cfg: TrainConfig, out_dir: Path, resume: bool = True, nthread: 
             runner.current_learning_iteration += 1
             progress["iterations"] += chunk
             progress["env_steps"] += chunk * steps_per_iteration
-            progress["wall_time_s"] += time.monotonic() - start
             progress["last_log"] = {k: float(v) for k, v in env.last_log.items()}
-            runner.save(str(checkpoint))
-            progress_file.write_text(json.dumps(progress, indent=1))
             prune_snapshots(stage_dir)
+            runner.save(str(checkpoint))
+            progress["wall_time_s"] += time.monotonic() - start  # the checkpoint write is part of the cost
+            progress_file.write_text(json.dumps(progress, indent=1))
             bar.update(chunk)
             bar.set_postfix(tracking=f"{progress['last_log'].get('/metrics/tracking_step', 0):.3f}",
                             steps=f"{progress['env_steps'] / 1e6:.1f}M")
@@ -354,12 +357,15 @@ def train_stage2(cfg: TrainConfig, teacher_source: Path, out_dir: Path, resume: 
             print(f"[train] {checkpoint} has no env state (older format): resuming from fresh environments")
         progress = _read_progress(progress_file)
 
-    def save() -> None:
+    def save(since: float) -> None:
+        """Write the checkpoint, count the time from ``since`` (the write included), write the progress."""
         # The aggregation ring is saved too (about 70 MB of histories per slot), so a resume is exact.
         torch.save({**trainer.state_dict(), **resume_state(env), "history": trainer.history.state_dict(),
                     "replay": trainer.replay.state_dict(), "dones": dones}, checkpoint)
+        progress["wall_time_s"] += time.monotonic() - since
         progress_file.write_text(json.dumps(progress, indent=1))
 
+    saved = False
     writer = SummaryWriter(log_dir=str(stage_dir), flush_secs=10)
     bar = tqdm(total=s2.max_iterations, initial=progress["iterations"], desc=f"{cfg.name} stage 2",
                disable=quiet, unit="it")
@@ -372,17 +378,20 @@ def train_stage2(cfg: TrainConfig, teacher_source: Path, out_dir: Path, resume: 
             losses["learning_rate"] = learning_rate
             progress["iterations"] += 1
             progress["env_steps"] += s2.steps_per_iteration * s2.num_envs
-            progress["wall_time_s"] += time.monotonic() - start
             progress["last_log"] = {**losses, **{k: float(v) for k, v in env.last_log.items()}}
             for name, value in losses.items():
                 writer.add_scalar(f"stage2/{name}", value, progress["iterations"])
             writer.add_scalar("stage2/tracking_step", env.last_log.get("/metrics/tracking_step", 0.0),
                               progress["iterations"])
-            if progress["iterations"] % 10 == 0 or progress["iterations"] >= s2.max_iterations:
-                save()
+            saved = progress["iterations"] % STAGE2_CHECKPOINT_EVERY_ITERATIONS == 0
+            if saved:
+                save(since=start)
+            else:
+                progress["wall_time_s"] += time.monotonic() - start
             bar.update(1)
             bar.set_postfix(force_mae=f"{losses['force_mae_n']:.1f}N", z_l1=f"{losses['latent_l1']:.3f}")
-        save()
+        if not saved:  # stopped by the budget between checkpoints, or nothing left to do
+            save(since=time.monotonic())
     finally:
         bar.close()
         writer.close()
