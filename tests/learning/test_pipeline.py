@@ -9,6 +9,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 import torch
+from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
 
 from apc_controller.learning.bundle import BundleError, PolicyBundle
 from apc_controller.learning.models import Predictor, StudentEncoder, TeacherEncoder
@@ -22,11 +23,17 @@ def test_smoke_pipeline_writes_checkpoints_logs_and_bundles(smoke_bundles):
     for stage in ("stage1", "stage2"):
         progress = json.loads((runs / "apc32_smoke" / stage / "progress.json").read_text())
         assert progress["iterations"] == 3 and progress["env_steps"] > 0
-        assert list((runs / "apc32_smoke" / stage).glob("events.out.tfevents.*")), "no TensorBoard log"
+        # one event file per stage although stage 1 ran in 3 chunks (rsl-rl alone opens one per learn())
+        event_files = list((runs / "apc32_smoke" / stage).glob("events.out.tfevents.*"))
+        assert len(event_files) == 1, event_files
+        logged = EventAccumulator(str(event_files[0])).Reload()
+        tag = "Loss/learning_rate" if stage == "stage1" else "stage2/loss_stu"
+        assert [event.step for event in logged.Scalars(tag)] == ([0, 1, 2] if stage == "stage1" else [1, 2, 3])
     # rsl-rl saves model_<it>.pt after every chunk (iterations 0, 1, 2 here); only every 500th is kept
     assert sorted(p.name for p in (runs / "apc32_smoke" / "stage1").glob("model_*.pt")) == ["model_0.pt"]
     manifest = json.loads((smoke_bundles["apc32"] / "manifest.json").read_text())
-    for key in ("config", "seed", "stage1", "stage2", "machine", "git_commit", "weights_sha256"):
+    for key in ("config", "seed", "stage1", "stage2", "machine", "git_commit", "weights_sha256",
+                "command_wall_time_s"):
         assert key in manifest
     assert manifest["kind"] == "apc" and manifest["has_student"] and manifest["has_predictor"]
     ppo = json.loads((smoke_bundles["ppo"] / "manifest.json").read_text())

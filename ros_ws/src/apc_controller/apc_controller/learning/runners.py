@@ -22,6 +22,7 @@ import numpy as np
 import torch
 from rsl_rl.runners import OnPolicyRunner
 from rsl_rl.utils import resolve_class
+from rsl_rl.utils.log_writer import LogWriter
 from tensordict import TensorDict
 from torch.utils.tensorboard import SummaryWriter
 from tqdm import tqdm
@@ -83,7 +84,29 @@ def safe_load(path: Path) -> dict:
 
 
 class APCRunner(OnPolicyRunner):
-    """rsl-rl's OnPolicyRunner with checkpoints that load without unpickling code."""
+    """rsl-rl's OnPolicyRunner with checkpoints that load without unpickling code, and one TensorBoard
+    writer per run.
+
+    rsl-rl opens a new writer at every ``learn()`` call and does not close a TensorBoard one, so
+    chunked training left one event file and one flushing thread per chunk (500 of each in a
+    5000-iteration stage 1). Here the first call opens it and :meth:`close_logging` closes it."""
+
+    def __init__(self, *args, **kwargs) -> None:
+        super().__init__(*args, **kwargs)
+        open_writer = self.logger.init_logging_writer
+
+        def open_writer_once() -> None:
+            # A LogWriter backend (W&B, Neptune) is stopped by learn() itself: reopened as rsl-rl does.
+            if self.logger.writer is None or isinstance(self.logger.writer, LogWriter):
+                open_writer()
+
+        self.logger.init_logging_writer = open_writer_once
+
+    def close_logging(self) -> None:
+        """Flush and close the run's writer (the next ``learn()`` opens a new one)."""
+        if isinstance(self.logger.writer, SummaryWriter):
+            self.logger.writer.close()
+        self.logger.writer = None
 
     def save(self, path: str, infos: dict | None = None) -> None:
         saved = self.alg.save()
@@ -196,6 +219,7 @@ def train_stage1(cfg: TrainConfig, out_dir: Path, resume: bool = True, nthread: 
                             steps=f"{progress['env_steps'] / 1e6:.1f}M")
     finally:
         bar.close()
+        runner.close_logging()
         log_file.close()
         env.close()
     return StageResult(checkpoint, progress["iterations"], progress["env_steps"], progress["wall_time_s"],
