@@ -31,6 +31,7 @@ from apc_controller.learning.config import KNOWN_CONFIGS, apply_override, make_c
 from apc_controller.learning.runners import (build_student, load_frozen_actor, phase_env_configs, safe_load,
                                               train_stage1, train_stage2)
 from apc_controller.learning.models import Predictor
+from apc_sim.batched_env import default_nthread
 
 REPO = Path(__file__).resolve().parents[1]
 
@@ -67,7 +68,7 @@ def main() -> int:
     parser.add_argument("--runs", type=Path, default=REPO / "runs", help="checkpoints and TensorBoard logs")
     parser.add_argument("--export", type=Path, default=None, help="bundle directory (default policies/<config>)")
     parser.add_argument("--no-resume", action="store_true", help="start from scratch even if checkpoints exist")
-    parser.add_argument("--threads", type=int, default=None, help="MuJoCo threads (default: 2); also stage 2's torch threads")
+    parser.add_argument("--threads", type=int, default=None, help="MuJoCo threads (default: 2, at most the cores); also stage 2's torch threads")
     parser.add_argument("--torch-threads", type=int, default=None,
                         help="torch threads of both stages (default: 1 in stage 1, whose 2x32 PPO networks "
                              "ran slower with two, 0.90 against 0.65 s per iteration with 2 MuJoCo threads; "
@@ -146,8 +147,9 @@ def main() -> int:
             print(f"[train] stage 2 needs the stage-1 checkpoint {teacher_source}: train "
                   f"{cfg.teacher_from or cfg.name} stage 1 first (or pass --teacher-bundle)", file=sys.stderr)
             return 2
-        if args.torch_threads or args.threads:
-            torch.set_num_threads(args.torch_threads or args.threads)
+        # Set here, not inherited: stage 1 has just set one thread, and the student's CNN runs about 1.5x
+        # faster on two (a pipeline run before this fix gave stage 2 one thread: 39.6 it/min alone).
+        torch.set_num_threads(args.torch_threads or args.threads or default_nthread())
         record["machine"]["torch_threads_stage2"] = torch.get_num_threads()
         result, _ = train_stage2(cfg, teacher_source, run_dir, resume=resume, nthread=args.threads,
                                  quiet=args.quiet)

@@ -45,6 +45,12 @@ class Readings:
     linear_accel_mps2: np.ndarray  # accelerometer (specific force), body frame
 
 
+def default_nthread() -> int:
+    """Threads of MuJoCo's rollout when none are asked for: 2 (more gained little on 2 cores), at most
+    the machine's cores. Stage 2's torch uses as many by default (scripts/train.py)."""
+    return min(2, os.cpu_count() or 1)
+
+
 class BatchedAmphibiousEnv:
     """``num_envs`` robots with auto-reset. Deterministic for a fixed seed and thread count."""
 
@@ -67,7 +73,7 @@ class BatchedAmphibiousEnv:
         if not self.cfg.floor_contact:
             m.opt.disableflags |= mujoco.mjtDisableBit.mjDSBL_CONTACT
         self._trunk_id = m.body(spec.TRUNK_BODY).id
-        self.nthread = int(nthread) if nthread else min(2, os.cpu_count() or 1)
+        self.nthread = int(nthread) if nthread else default_nthread()
         self._datas = [mujoco.MjData(m) for _ in range(self.nthread)]
         self._models = [m] * self.num_envs
         self._rollout = mujoco.rollout.Rollout(nthread=self.nthread)
