@@ -473,3 +473,22 @@ def test_command_response_script_prints_a_table_and_needs_a_policy(smoke_bundles
     assert none.returncode == 2 and "at least one bundle" in none.stderr
     bad = subprocess.run(script + ["/nonexistent/bundle"], capture_output=True, text=True, timeout=120)
     assert bad.returncode == 2 and "[command_response]" in bad.stderr
+
+
+def test_whole_pipeline_gives_stage2_its_own_torch_threads(tmp_path):
+    """Stage 1 runs torch on one thread; stage 2 of the same command must not inherit it (a whole-pipeline
+    run once trained the student on one thread, about 1.5x slower): without --threads it gets the
+    default (2 on this machine), with --torch-threads N both stages get N."""
+    import subprocess
+    import sys
+
+    from apc_sim.batched_env import default_nthread
+
+    base = [sys.executable, str(REPO / "scripts" / "train.py"), "--config", "apc32", "--smoke", "--quiet"]
+    for extra, expected in (([], (1, default_nthread())), (["--torch-threads", "1"], (1, 1))):
+        out = tmp_path / f"bundle{len(extra)}"
+        result = subprocess.run(base + ["--runs", str(tmp_path / f"runs{len(extra)}"), "--export", str(out)] + extra,
+                                capture_output=True, text=True, timeout=240)
+        assert result.returncode == 0, result.stderr[-2000:]
+        recorded = json.loads((out / "manifest.json").read_text())["machine"]
+        assert (recorded["torch_threads_stage1"], recorded["torch_threads_stage2"]) == expected

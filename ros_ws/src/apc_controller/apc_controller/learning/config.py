@@ -20,8 +20,8 @@ class Stage1Config:
 
     num_envs: int = 256
     # A cap: 3000 iterations took 21.4-28.3 min alone (MuJoCo on 2 threads, torch on 1) and 31.9 min
-    # beside a second single-threaded training on this 2-core machine; 5000 take 35-47 min alone
-    # (policies/README.md).
+    # beside a second single-threaded training on this 2-core machine; 5000 took 33.4 and 34.2 min alone
+    # (seeds 2 and 1; policies/README.md).
     wall_time_min: float = 55.0  # training stops at this budget or at max_iterations
     max_iterations: int = 5000
     chunk_iterations: int = 10  # progress/checkpoint granularity
@@ -47,10 +47,10 @@ class Stage2Config:
 
     num_envs: int = 256
     wall_time_min: float = 75.0  # a cap: the run is max_iterations long (the learning-rate schedule's length)
-    # 1300 x 256 envs x 24 steps = 8.0 M samples. Alone with --threads 2 on this 2-core machine the
-    # default (larger) student runs at 48.4 it/min (1200 iterations in 24.8 min, 2026-12-13; the paper's
-    # student 55.9 it/min): stage 1 (28.3 min alone) + 1300 iterations = about 56 min. Beside a second
-    # single-threaded training 1300 took 49-53 min (policies/README.md).
+    # 1300 x 256 envs x 24 steps = 8.0 M samples. Alone with two torch threads on this 2-core machine
+    # the default (larger) student runs at 48-59 it/min (1300 iterations in 24.8 min in the twelfth
+    # session's whole-pipeline run, 59.0 min with its stage 1; on one thread 39.6 it/min). Beside a
+    # second single-threaded training 1300 took 34-53 min (policies/README.md).
     max_iterations: int = 1300
     steps_per_iteration: int = 24
     epochs: int = 2
