@@ -72,7 +72,7 @@ def main() -> int:
     parser.add_argument("--torch-threads", type=int, default=None,
                         help="torch threads of both stages (default: 1 in stage 1, whose 2x32 PPO networks "
                              "ran slower with two, 0.90 against 0.65 s per iteration with 2 MuJoCo threads; "
-                             "--threads in stage 2, whose CNN gains from two)")
+                             "--threads, else 2, in stage 2, whose CNN gains from two; set per stage, not inherited)")
     parser.add_argument("--stage1-minutes", type=float, default=None)
     parser.add_argument("--stage2-minutes", type=float, default=None)
     parser.add_argument("--stage2-fault-probability", type=float, default=None,
