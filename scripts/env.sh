@@ -44,7 +44,7 @@ if [ -z "${ROS_AUTOMATIC_DISCOVERY_RANGE+x}" ]; then
 fi
 export RMW_IMPLEMENTATION=rmw_fastrtps_cpp
 
-for _apc_p in "$APC_REPO_ROOT/ros_ws/src/apc_controller" "$APC_REPO_ROOT/ros_ws/src/apc_sim" "$APC_REPO_ROOT"; do
+for _apc_p in "$APC_REPO_ROOT/ros_ws/src/apc_controller" "$APC_REPO_ROOT/ros_ws/src/apc_sim" "$APC_REPO_ROOT/ros_ws/src/apc_common" "$APC_REPO_ROOT"; do
     case ":${PYTHONPATH:-}:" in
         *":$_apc_p:"*) ;;
         *) export PYTHONPATH="$_apc_p${PYTHONPATH:+:$PYTHONPATH}" ;;

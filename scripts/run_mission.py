@@ -23,20 +23,21 @@ import time
 from pathlib import Path
 
 import rclpy
+from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import Twist, Vector3
 from rclpy.node import Node
 from rclpy.parameter import Parameter
-from diagnostic_msgs.msg import DiagnosticArray
 from std_srvs.srv import Trigger
 
-from apc_msgs.srv import InjectFault, SetDisturbance
 from apc_controller.evaluation.report import write_report
 from apc_controller.service_calls import call_with_resend
+from apc_msgs.srv import InjectFault, SetDisturbance
 
 REPO = Path(__file__).resolve().parents[1]
 
 
 def start(package: str, executable: str, params: dict, log: Path) -> subprocess.Popen:
+    """``ros2 run`` an executable with ROS parameters in its own session, output to ``log``."""
     args = ["ros2", "run", package, executable, "--ros-args"]
     for name, value in params.items():
         args += ["-p", f"{name}:={value}"]
@@ -44,6 +45,7 @@ def start(package: str, executable: str, params: dict, log: Path) -> subprocess.
 
 
 def wait_for_line(log: Path, text: str, proc: subprocess.Popen, timeout_s: float = 60.0) -> None:
+    """Wait until ``log`` contains ``text``; raise if ``proc`` exits or ``timeout_s`` passes first."""
     deadline = time.monotonic() + timeout_s
     while time.monotonic() < deadline:
         if text in log.read_text(errors="replace"):
@@ -55,6 +57,7 @@ def wait_for_line(log: Path, text: str, proc: subprocess.Popen, timeout_s: float
 
 
 def stop(proc: subprocess.Popen, timeout_s: float = 10.0) -> int:
+    """SIGINT ``proc`` if running, kill it after ``timeout_s``; returns its exit code."""
     if proc.poll() is None:
         proc.send_signal(signal.SIGINT)
         try:
@@ -77,8 +80,10 @@ class MissionDriver(Node):
         self.fault = self.create_client(InjectFault, "/sim/inject_fault")
         self.sim_reset = self.create_client(Trigger, "/sim/reset")
         self.controller_reset = self.create_client(Trigger, "/apc_node/reset")
-        self.pending = sorted([(t, "disturbance", f) for t, f in mission.get("disturbances", [])]
-                              + [(t, "fault", (i, h)) for t, i, h in mission.get("faults", [])])
+        self.pending = sorted(
+            [(t, "disturbance", f) for t, f in mission.get("disturbances", [])]
+            + [(t, "fault", (i, h)) for t, i, h in mission.get("faults", [])]
+        )
         self.commands = sorted(mission["commands"])
         self.diagnostics: dict[str, str] = {}
         self.create_subscription(DiagnosticArray, "/diagnostics", self._on_diagnostics, 10)
@@ -88,6 +93,7 @@ class MissionDriver(Node):
 
     @property
     def mission_time_s(self) -> float:
+        """Sim time [s] since :meth:`begin` (0.0 before it)."""
         return self.sim_time_s - self.start_time_s if self.start_time_s is not None else 0.0
 
     def _on_diagnostics(self, msg: DiagnosticArray) -> None:
@@ -102,9 +108,13 @@ class MissionDriver(Node):
         if not client.wait_for_service(timeout_sec=timeout_s):
             raise TimeoutError(f"{what}: service not available after {timeout_s} s")
         response = call_with_resend(
-            client, request, lambda future, seconds: rclpy.spin_until_future_complete(self, future, timeout_sec=seconds),
-            timeout_s, resend_s,
-            on_resend=lambda: self.get_logger().warning(f"{what}: no answer after {resend_s} s, sending it again"))
+            client,
+            request,
+            lambda future, seconds: rclpy.spin_until_future_complete(self, future, timeout_sec=seconds),
+            timeout_s,
+            resend_s,
+            on_resend=lambda: self.get_logger().warning(f"{what}: no answer after {resend_s} s, sending it again"),
+        )
         if response is None or not response.success:
             raise RuntimeError(f"{what} failed: {response if response is not None else 'no answer'}")
         return response
@@ -118,6 +128,7 @@ class MissionDriver(Node):
         self.get_logger().info(f"mission starts at sim time {self.start_time_s:.2f} s")
 
     def tick(self) -> None:
+        """Publish the current mission command and send the disturbance/fault events now due."""
         self.sim_time_s = self.get_clock().now().nanoseconds * 1e-9
         started = self.start_time_s is not None
         current = [c for t, c in self.commands if started and t <= self.mission_time_s]
@@ -126,7 +137,9 @@ class MissionDriver(Node):
         while started and self.pending and self.pending[0][0] <= self.mission_time_s:
             _, kind, value = self.pending.pop(0)
             if kind == "disturbance":
-                request = SetDisturbance.Request(use_random_process=False, force_n=Vector3(x=value[0], y=value[1], z=value[2]))
+                request = SetDisturbance.Request(
+                    use_random_process=False, force_n=Vector3(x=value[0], y=value[1], z=value[2])
+                )
                 self.disturbance.call_async(request)
             else:
                 self.fault.call_async(InjectFault.Request(thruster_index=int(value[0]), health=float(value[1])))
@@ -157,6 +170,7 @@ def spin_until(driver: MissionDriver, condition, what: str, procs: dict, timeout
 
 
 def main() -> int:
+    """Run the mission and write its report; returns 0 when the report has samples, else 1."""
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--policy", type=Path, default=REPO / "policies" / "apc32")
     parser.add_argument("--mission", type=Path, default=REPO / "scripts" / "missions" / "default.json")
@@ -172,20 +186,33 @@ def main() -> int:
 
     procs = {}
     try:
-        procs["recorder"] = start("apc_controller", "recorder_node", {"output": str(bag), "use_sim_time": "true"},
-                                  out / "recorder.log")
-        procs["apc"] = start("apc_controller", "apc_node", {"policy_path": str(args.policy), "use_sim_time": "true"},
-                             out / "apc_node.log")
+        procs["recorder"] = start(
+            "apc_controller", "recorder_node", {"output": str(bag), "use_sim_time": "true"}, out / "recorder.log"
+        )
+        procs["apc"] = start(
+            "apc_controller",
+            "apc_node",
+            {"policy_path": str(args.policy), "use_sim_time": "true"},
+            out / "apc_node.log",
+        )
         wait_for_line(out / "recorder.log", "recorder_node started", procs["recorder"])
         wait_for_line(out / "apc_node.log", "apc_node started", procs["apc"])
         rclpy.init()
         driver = MissionDriver(mission)
         procs["sim"] = start("apc_sim", "sim_node", {"mode": "lockstep", "seed": args.seed}, out / "sim_node.log")
         wait_for_line(out / "sim_node.log", "sim_node started", procs["sim"])
-        spin_until(driver, lambda: recorder_has_all(out / "recorder.log"),
-                   f"the recorder to receive {', '.join(REPORT_TOPICS)}", procs)
-        spin_until(driver, lambda: driver.diagnostics.get("cmd_vel_timed_out") == "false",
-                   "apc_node to follow the mission's /cmd_vel (its /diagnostics)", procs)
+        spin_until(
+            driver,
+            lambda: recorder_has_all(out / "recorder.log"),
+            f"the recorder to receive {', '.join(REPORT_TOPICS)}",
+            procs,
+        )
+        spin_until(
+            driver,
+            lambda: driver.diagnostics.get("cmd_vel_timed_out") == "false",
+            "apc_node to follow the mission's /cmd_vel (its /diagnostics)",
+            procs,
+        )
         driver.begin()
         wall_start = time.monotonic()
         while driver.mission_time_s < mission["duration_s"]:
@@ -203,10 +230,13 @@ def main() -> int:
         for name in ("sim", "apc", "recorder"):
             if name in procs:
                 stop(procs[name])
-    print(f"[mission] {mission['duration_s']:.0f} s of sim time in {wall_s:.1f} s wall "
-          f"({mission['duration_s'] / wall_s:.1f}x real time)")
-    result = write_report(bag, out, title=f"APC mission: {args.mission.stem} with {args.policy.name}",
-                          start_time_s=start_time_s)
+    print(
+        f"[mission] {mission['duration_s']:.0f} s of sim time in {wall_s:.1f} s wall "
+        f"({mission['duration_s'] / wall_s:.1f}x real time)"
+    )
+    result = write_report(
+        bag, out, title=f"APC mission: {args.mission.stem} with {args.policy.name}", start_time_s=start_time_s
+    )
     print((out / "report.md").read_text())
     print(f"[mission] report: {out / 'report.md'}  plot: {out / 'plot.png'}  bag: {bag}")
     return 0 if result["samples"] > 0 else 1

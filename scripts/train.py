@@ -28,18 +28,26 @@ import torch
 
 from apc_controller.learning.bundle import BundleError, PolicyBundle, export_bundle
 from apc_controller.learning.config import KNOWN_CONFIGS, apply_override, make_config
-from apc_controller.learning.runners import (build_student, load_frozen_actor, phase_env_configs, safe_load,
-                                              train_stage1, train_stage2)
 from apc_controller.learning.models import Predictor
+from apc_controller.learning.runners import (
+    build_student,
+    load_frozen_actor,
+    phase_env_configs,
+    safe_load,
+    train_stage1,
+    train_stage2,
+)
 from apc_sim.batched_env import default_nthread
 
 REPO = Path(__file__).resolve().parents[1]
 
 
 def git_commit() -> str:
+    """The repository's HEAD commit hash, or "unknown" without git."""
     try:
-        return subprocess.run(["git", "rev-parse", "HEAD"], cwd=REPO, capture_output=True, text=True,
-                              check=True).stdout.strip()
+        return subprocess.run(
+            ["git", "rev-parse", "HEAD"], cwd=REPO, capture_output=True, text=True, check=True
+        ).stdout.strip()
     except (OSError, subprocess.CalledProcessError):
         return "unknown"
 
@@ -48,19 +56,31 @@ def git_dirty() -> bool | None:
     """Whether tracked files other than policies/ differ from that commit (then the commit alone does not
     reproduce the run; the shipped bundles themselves do not count)."""
     try:
-        return bool(subprocess.run(["git", "status", "--porcelain", "--untracked-files=no", "--", ".",
-                                    ":(exclude)policies"], cwd=REPO,
-                                   capture_output=True, text=True, check=True).stdout.strip())
+        return bool(
+            subprocess.run(
+                ["git", "status", "--porcelain", "--untracked-files=no", "--", ".", ":(exclude)policies"],
+                cwd=REPO,
+                capture_output=True,
+                text=True,
+                check=True,
+            ).stdout.strip()
+        )
     except (OSError, subprocess.CalledProcessError):
         return None
 
 
 def machine() -> dict:
-    return {"platform": platform.platform(), "processor": platform.processor() or platform.machine(),
-            "cpus": os.cpu_count(), "torch": torch.__version__}  # torch threads: per stage, set below
+    """Platform, processor, CPU count and torch version, recorded with the run."""
+    return {
+        "platform": platform.platform(),
+        "processor": platform.processor() or platform.machine(),
+        "cpus": os.cpu_count(),
+        "torch": torch.__version__,
+    }  # torch threads: per stage, set below
 
 
 def main() -> int:
+    """Train the requested stages of the config and export the bundle; returns the exit status."""
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--config", default="apc32", choices=KNOWN_CONFIGS)
     parser.add_argument("--stage", default="all", choices=["1", "2", "all", "export"])
@@ -68,26 +88,53 @@ def main() -> int:
     parser.add_argument("--runs", type=Path, default=REPO / "runs", help="checkpoints and TensorBoard logs")
     parser.add_argument("--export", type=Path, default=None, help="bundle directory (default policies/<config>)")
     parser.add_argument("--no-resume", action="store_true", help="start from scratch even if checkpoints exist")
-    parser.add_argument("--threads", type=int, default=None, help="MuJoCo threads (default: 2, at most the cores); also stage 2's torch threads")
-    parser.add_argument("--torch-threads", type=int, default=None,
-                        help="torch threads of both stages (default: 1 in stage 1, whose 2x32 PPO networks "
-                             "ran slower with two, 0.90 against 0.65 s per iteration with 2 MuJoCo threads; "
-                             "--threads, else 2, in stage 2, whose CNN gains from two; set per stage, not inherited)")
+    parser.add_argument(
+        "--threads",
+        type=int,
+        default=None,
+        help="MuJoCo threads (default: 2, at most the cores); also stage 2's torch threads",
+    )
+    parser.add_argument(
+        "--torch-threads",
+        type=int,
+        default=None,
+        help="torch threads of both stages (default: 1 in stage 1, whose 2x32 PPO networks "
+        "ran slower with two, 0.90 against 0.65 s per iteration with 2 MuJoCo threads; "
+        "--threads, else 2, in stage 2, whose CNN gains from two; set per stage, not inherited)",
+    )
     parser.add_argument("--stage1-minutes", type=float, default=None)
     parser.add_argument("--stage2-minutes", type=float, default=None)
-    parser.add_argument("--stage2-fault-probability", type=float, default=None,
-                        help="thruster-fault probability per 4 s while the student learns (default: config, "
-                             "0.3; the faults recover, see stage2.env.fault_recovery_probability)")
-    parser.add_argument("--stage2-replay", type=int, default=None,
-                        help="student batches drawn from the last N iterations' samples (default: config)")
-    parser.add_argument("--set", action="append", default=[], metavar="STAGE.FIELD=VALUE",
-                        help="override a config field, e.g. stage2.mini_batches=12 or "
-                             "stage2.env.fault_onset=any_step (env.* goes to the stage's EnvConfig overrides; "
-                             "VALUE is read as JSON, else as a string); repeatable")
-    parser.add_argument("--teacher-bundle", type=Path, default=None, metavar="DIR",
-                        help="stage 2 and export take the frozen policy + teacher from this policy bundle "
-                             "(e.g. policies/apc32) instead of a stage-1 checkpoint: a new student for a "
-                             "shipped policy")
+    parser.add_argument(
+        "--stage2-fault-probability",
+        type=float,
+        default=None,
+        help="thruster-fault probability per 4 s while the student learns (default: config, "
+        "0.3; the faults recover, see stage2.env.fault_recovery_probability)",
+    )
+    parser.add_argument(
+        "--stage2-replay",
+        type=int,
+        default=None,
+        help="student batches drawn from the last N iterations' samples (default: config)",
+    )
+    parser.add_argument(
+        "--set",
+        action="append",
+        default=[],
+        metavar="STAGE.FIELD=VALUE",
+        help="override a config field, e.g. stage2.mini_batches=12 or "
+        "stage2.env.fault_onset=any_step (env.* goes to the stage's EnvConfig overrides; "
+        "VALUE is read as JSON, else as a string); repeatable",
+    )
+    parser.add_argument(
+        "--teacher-bundle",
+        type=Path,
+        default=None,
+        metavar="DIR",
+        help="stage 2 and export take the frozen policy + teacher from this policy bundle "
+        "(e.g. policies/apc32) instead of a stage-1 checkpoint: a new student for a "
+        "shipped policy",
+    )
     parser.add_argument("--seed", type=int, default=None)
     parser.add_argument("--quiet", action="store_true", help="no progress bar")
     args = parser.parse_args()
@@ -118,9 +165,14 @@ def main() -> int:
     teacher_dir = args.runs / cfg.teacher_from if cfg.teacher_from else run_dir
     export_dir = args.export or REPO / "policies" / cfg.name
     resume = not args.no_resume
-    record: dict = {"config": cfg.to_dict(), "seed": cfg.seed, "machine": machine(), "git_commit": git_commit(),
-                    "git_dirty": git_dirty(),
-                    "started_utc": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime())}
+    record: dict = {
+        "config": cfg.to_dict(),
+        "seed": cfg.seed,
+        "machine": machine(),
+        "git_commit": git_commit(),
+        "git_dirty": git_dirty(),
+        "started_utc": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
+    }
 
     if args.teacher_bundle is not None:
         if args.stage == "1" or cfg.stage2 is None:
@@ -131,30 +183,38 @@ def main() -> int:
         except (BundleError, ValueError) as error:
             print(f"[train] {error}", file=sys.stderr)
             return 2
-        record["teacher_bundle"] = {"path": str(args.teacher_bundle),
-                                    "weights_sha256": teacher_manifest["weights_sha256"]}
+        record["teacher_bundle"] = {
+            "path": str(args.teacher_bundle),
+            "weights_sha256": teacher_manifest["weights_sha256"],
+        }
         if "stage1" in teacher_manifest:
             record["stage1"] = teacher_manifest["stage1"]
     elif args.stage in ("1", "all") and not cfg.teacher_from:
         torch.set_num_threads(args.torch_threads or 1)
         record["machine"]["torch_threads_stage1"] = torch.get_num_threads()
         result = train_stage1(cfg, run_dir, resume=resume, nthread=args.threads, quiet=args.quiet)
-        print(f"[train] stage 1: {result.iterations} iterations, {result.env_steps} env steps, "
-              f"{result.wall_time_s / 60:.1f} min -> {result.checkpoint}")
+        print(
+            f"[train] stage 1: {result.iterations} iterations, {result.env_steps} env steps, "
+            f"{result.wall_time_s / 60:.1f} min -> {result.checkpoint}"
+        )
     teacher_source = args.teacher_bundle or teacher_dir / "stage1" / "checkpoint.pt"
     if args.stage in ("2", "all") and cfg.stage2 is not None:
         if not teacher_source.exists():
-            print(f"[train] stage 2 needs the stage-1 checkpoint {teacher_source}: train "
-                  f"{cfg.teacher_from or cfg.name} stage 1 first (or pass --teacher-bundle)", file=sys.stderr)
+            print(
+                f"[train] stage 2 needs the stage-1 checkpoint {teacher_source}: train "
+                f"{cfg.teacher_from or cfg.name} stage 1 first (or pass --teacher-bundle)",
+                file=sys.stderr,
+            )
             return 2
         # Set here, not inherited: stage 1 has just set one thread, and the student's CNN runs about 1.5x
-        # faster on two (a pipeline run before this fix gave stage 2 one thread: 39.6 it/min alone).
+        # faster on two.
         torch.set_num_threads(args.torch_threads or args.threads or default_nthread())
         record["machine"]["torch_threads_stage2"] = torch.get_num_threads()
-        result, _ = train_stage2(cfg, teacher_source, run_dir, resume=resume, nthread=args.threads,
-                                 quiet=args.quiet)
-        print(f"[train] stage 2: {result.iterations} iterations, {result.env_steps} env steps, "
-              f"{result.wall_time_s / 60:.1f} min -> {result.checkpoint}")
+        result, _ = train_stage2(cfg, teacher_source, run_dir, resume=resume, nthread=args.threads, quiet=args.quiet)
+        print(
+            f"[train] stage 2: {result.iterations} iterations, {result.env_steps} env steps, "
+            f"{result.wall_time_s / 60:.1f} min -> {result.checkpoint}"
+        )
 
     if args.stage in ("all", "export"):
         actor = load_frozen_actor(cfg, teacher_source)
@@ -173,8 +233,7 @@ def main() -> int:
         # What this invocation cost end to end (building the envs and checkpoint writes included); the
         # sum of the stages' wall_time_s only when the stages ran here, from scratch.
         record["command_wall_time_s"] = time.monotonic() - command_start
-        path = export_bundle(export_dir, actor, cfg.stage1.runner, cfg.kind, cfg.latent_dim, student, predictor,
-                             record)
+        path = export_bundle(export_dir, actor, cfg.stage1.runner, cfg.kind, cfg.latent_dim, student, predictor, record)
         print(f"[train] exported bundle -> {path}")
     print(f"[train] this command took {(time.monotonic() - command_start) / 60:.1f} min")
     return 0

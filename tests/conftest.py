@@ -7,6 +7,7 @@
 - ``node_env()`` / ``NodeProcess`` start child processes (e.g. ``ros2 run ...``) with the sourced
   environment and read their output in the background; ``wait_for`` polls a condition.
 """
+
 import fcntl
 import os
 import re
@@ -55,15 +56,16 @@ def pytest_configure(config):
 
 
 def pytest_report_header(config):
-    return (f"ROS_DOMAIN_ID={os.environ.get('ROS_DOMAIN_ID')} "
-            f"ROS_AUTOMATIC_DISCOVERY_RANGE={os.environ.get('ROS_AUTOMATIC_DISCOVERY_RANGE')} "
-            f"RMW_IMPLEMENTATION={os.environ.get('RMW_IMPLEMENTATION')}")
+    return (
+        f"ROS_DOMAIN_ID={os.environ.get('ROS_DOMAIN_ID')} "
+        f"ROS_AUTOMATIC_DISCOVERY_RANGE={os.environ.get('ROS_AUTOMATIC_DISCOVERY_RANGE')} "
+        f"RMW_IMPLEMENTATION={os.environ.get('RMW_IMPLEMENTATION')}"
+    )
 
 
 def require_sourced_env():
     if not os.environ.get('AMENT_PREFIX_PATH') or 'APC_REPO_ROOT' not in os.environ:
-        pytest.skip('environment not sourced: run the tests through bash scripts/test.sh',
-                    allow_module_level=True)
+        pytest.skip('environment not sourced: run the tests through bash scripts/test.sh', allow_module_level=True)
 
 
 @pytest.fixture(scope='session')
@@ -105,9 +107,14 @@ class NodeProcess:
         self.lines = []
         self._lock = threading.Lock()
         self.proc = subprocess.Popen(
-            self.cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
-            env=env if env is not None else node_env(), cwd=cwd or REPO_ROOT,
-            start_new_session=True)
+            self.cmd,
+            stdout=subprocess.PIPE,
+            stderr=subprocess.STDOUT,
+            text=True,
+            env=env if env is not None else node_env(),
+            cwd=cwd or REPO_ROOT,
+            start_new_session=True,
+        )
         self._reader = threading.Thread(target=self._read, daemon=True)
         self._reader.start()
 
@@ -131,9 +138,11 @@ class NodeProcess:
                         return ln
             if self.proc.poll() is not None:
                 self._reader.join(1.0)
-                raise AssertionError(f'{self.cmd} exited ({self.proc.returncode}) before printing '
-                                     f'{pattern!r}; output:\n{self.output}')
+                raise AssertionError(
+                    f'{self.cmd} exited ({self.proc.returncode}) before printing {pattern!r}; output:\n{self.output}'
+                )
             return None
+
         try:
             return wait_for(found, timeout=timeout, what=f'{pattern!r} from {self.cmd}')
         except AssertionError as e:
@@ -165,6 +174,7 @@ def start_node():
         p = NodeProcess(cmd, env=node_env(**extra_env))
         procs.append(p)
         return p
+
     yield _start
     for p in procs:
         p.kill()

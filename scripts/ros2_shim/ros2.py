@@ -11,11 +11,25 @@ Implemented:
   ros2 pkg list | prefix <package> | executables [<package>]
 Anything else exits 2 and says so.
 """
+
 import os
 import sys
 
-MISSING_VERBS = ('topic', 'node', 'bag', 'launch', 'param', 'service', 'action',
-                 'interface', 'doctor', 'daemon', 'lifecycle', 'component', 'multicast')
+MISSING_VERBS = (
+    'topic',
+    'node',
+    'bag',
+    'launch',
+    'param',
+    'service',
+    'action',
+    'interface',
+    'doctor',
+    'daemon',
+    'lifecycle',
+    'component',
+    'multicast',
+)
 
 
 def _real_ros2cli():
@@ -28,6 +42,7 @@ def _real_ros2cli():
 
 def _packages():
     from ament_index_python.packages import get_packages_with_prefixes
+
     return dict(sorted(get_packages_with_prefixes().items()))
 
 
@@ -37,18 +52,22 @@ def _executables(pkg, prefix):
         names = sorted(os.listdir(d))
     except OSError:
         return []
-    return [n for n in names
-            if os.path.isfile(os.path.join(d, n)) and os.access(os.path.join(d, n), os.X_OK)]
+    return [n for n in names if os.path.isfile(os.path.join(d, n)) and os.access(os.path.join(d, n), os.X_OK)]
 
 
 def _usage(out=sys.stderr):
-    print('usage: ros2 run <package> <executable> [args...]\n'
-          '       ros2 pkg list | prefix <package> | executables [<package>]\n'
-          '(minimal ros2 shim of this project: ros2cli is not on PyPI; not available here: '
-          + ', '.join(MISSING_VERBS) + ')', file=out)
+    print(
+        'usage: ros2 run <package> <executable> [args...]\n'
+        '       ros2 pkg list | prefix <package> | executables [<package>]\n'
+        '(minimal ros2 shim of this project: ros2cli is not on PyPI; not available here: '
+        + ', '.join(MISSING_VERBS)
+        + ')',
+        file=out,
+    )
 
 
 def cmd_run(argv):
+    """``ros2 run <package> <executable> [args...]``: exec the executable; returns 1 or 2 on a usage error."""
     if argv and argv[0] in ('-h', '--help'):
         _usage(sys.stdout)
         return 0
@@ -59,15 +78,21 @@ def cmd_run(argv):
     pkg, exe, rest = argv[0], argv[1], argv[2:]
     pkgs = _packages()
     if pkg not in pkgs:
-        print(f"Package '{pkg}' not found in the ament index "
-              f"(AMENT_PREFIX_PATH; did you source scripts/env.sh?). Known packages:", file=sys.stderr)
+        print(
+            f"Package '{pkg}' not found in the ament index "
+            f"(AMENT_PREFIX_PATH; did you source scripts/env.sh?). Known packages:",
+            file=sys.stderr,
+        )
         for p in pkgs:
             print(f'  {p}', file=sys.stderr)
         return 1
     exes = _executables(pkg, pkgs[pkg])
     if exe not in exes:
-        print(f"No executable '{exe}' in package '{pkg}' ({os.path.join(pkgs[pkg], 'lib', pkg)}). "
-              f"Executables of '{pkg}':", file=sys.stderr)
+        print(
+            f"No executable '{exe}' in package '{pkg}' ({os.path.join(pkgs[pkg], 'lib', pkg)}). "
+            f"Executables of '{pkg}':",
+            file=sys.stderr,
+        )
         for e in exes:
             print(f'  {e}', file=sys.stderr)
         if not exes:
@@ -80,6 +105,7 @@ def cmd_run(argv):
 
 
 def cmd_pkg(argv):
+    """``ros2 pkg list | prefix <package> | executables [<package>]``; returns the exit status."""
     pkgs = _packages()
     if argv[:1] == ['list']:
         for p in pkgs:
@@ -105,6 +131,7 @@ def cmd_pkg(argv):
 
 
 def main(argv=None):
+    """Dispatch to a real ros2cli when importable, else to the shim's verbs; returns the exit status."""
     argv = sys.argv[1:] if argv is None else argv
     real = _real_ros2cli()
     if real is not None:
@@ -118,10 +145,13 @@ def main(argv=None):
         return cmd_run(rest)
     if verb == 'pkg':
         return cmd_pkg(rest)
-    print(f"ros2 {verb}: not available in this project's minimal ros2 shim (no ros2cli on PyPI). "
-          f"It implements only 'ros2 run' and 'ros2 pkg list|prefix|executables'; missing verbs: "
-          + ', '.join(MISSING_VERBS) + '. Use a stock ROS 2 Jazzy install (/opt/ros/jazzy) for those.',
-          file=sys.stderr)
+    print(
+        f"ros2 {verb}: not available in this project's minimal ros2 shim (no ros2cli on PyPI). "
+        f"It implements only 'ros2 run' and 'ros2 pkg list|prefix|executables'; missing verbs: "
+        + ', '.join(MISSING_VERBS)
+        + '. Use a stock ROS 2 Jazzy install (/opt/ros/jazzy) for those.',
+        file=sys.stderr,
+    )
     return 2
 
 

@@ -1,4 +1,5 @@
 """ActuatorCommand crosses a process boundary over Fast DDS with every field intact."""
+
 import json
 import sys
 import time
@@ -48,13 +49,11 @@ def test_actuator_command_over_fast_dds(start_node):
     try:
         node = Node('apc_test_publisher', context=ctx)
         pub = node.create_publisher(ActuatorCommand, '/apc/actuator_cmd', 10)
-        wait_for(lambda: pub.get_subscription_count() > 0, timeout=20,
-                 what='the subscriber process to match')
+        wait_for(lambda: pub.get_subscription_count() > 0, timeout=20, what='the subscriber process to match')
         msg = ActuatorCommand()
         msg.header.stamp = Time(sec=1700000000, nanosec=123456789)
         msg.header.frame_id = 'base_link'
-        msg.joint_position_targets_rad = [0.0, 0.8, -1.6, -0.0, 0.81, -1.61,
-                                          0.05, 0.9, -1.7, -0.05, 0.91, -1.71]
+        msg.joint_position_targets_rad = [0.0, 0.8, -1.6, -0.0, 0.81, -1.61, 0.05, 0.9, -1.7, -0.05, 0.91, -1.71]
         msg.thrusts_n = [10.5, -3.25, 0.0, 1e-6]
         # Matching is done: one publish suffices, but republish until received (robust on a
         # loaded machine; the subscriber exits after the first message).

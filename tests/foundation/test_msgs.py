@@ -1,8 +1,8 @@
 """Every apc_msgs type imports and round-trips through rclpy serialization with fields intact."""
+
 import math
 
 import pytest
-
 from conftest import require_sourced_env
 
 require_sourced_env()
@@ -12,29 +12,40 @@ from rclpy.serialization import deserialize_message, serialize_message  # noqa: 
 
 def _vec(x, y, z):
     from geometry_msgs.msg import Vector3
+
     return Vector3(x=x, y=y, z=z)
 
 
 def _header(frame):
     from builtin_interfaces.msg import Time
     from std_msgs.msg import Header
+
     return Header(stamp=Time(sec=12, nanosec=345678901), frame_id=frame)
 
 
 def _samples():
     from apc_msgs.msg import ActuatorCommand, DisturbanceEstimate, SimGroundTruth, ThrustFeedback
     from apc_msgs.srv import InjectFault, SetDisturbance
+
     return [
-        ActuatorCommand(header=_header('base_link'),
-                        joint_position_targets_rad=[0.1 * i - 0.55 for i in range(12)],
-                        thrusts_n=[1.5, -2.25, 3.0, 40.125]),
+        ActuatorCommand(
+            header=_header('base_link'),
+            joint_position_targets_rad=[0.1 * i - 0.55 for i in range(12)],
+            thrusts_n=[1.5, -2.25, 3.0, 40.125],
+        ),
         ThrustFeedback(header=_header('base_link'), thrusts_n=[0.0, 1.0, -1.0, 1e-9]),
-        DisturbanceEstimate(header=_header('odom'), force_n=_vec(1.0, -2.0, 3.5),
-                            thruster_health=[1.0, 0.5, 0.0, 0.75],
-                            latent=[0.25, -0.5, 1.0, 2.0, -4.0, 8.0, 0.125, 0.0]),
-        SimGroundTruth(header=_header('odom'), disturbance_force_n=_vec(-10.0, 0.5, 0.0),
-                       thruster_health=[1.0, 1.0, 0.25, 1.0],
-                       disturbance_force_body_n=_vec(0.5, 10.0, -0.0)),
+        DisturbanceEstimate(
+            header=_header('odom'),
+            force_n=_vec(1.0, -2.0, 3.5),
+            thruster_health=[1.0, 0.5, 0.0, 0.75],
+            latent=[0.25, -0.5, 1.0, 2.0, -4.0, 8.0, 0.125, 0.0],
+        ),
+        SimGroundTruth(
+            header=_header('odom'),
+            disturbance_force_n=_vec(-10.0, 0.5, 0.0),
+            thruster_health=[1.0, 1.0, 0.25, 1.0],
+            disturbance_force_body_n=_vec(0.5, 10.0, -0.0),
+        ),
         InjectFault.Request(thruster_index=3, health=0.3),
         InjectFault.Response(success=True, message='thruster 3 (RR) health set to 0.30'),
         SetDisturbance.Request(use_random_process=False, force_n=_vec(5.0, 0.0, -1.0)),
@@ -66,6 +77,7 @@ def test_roundtrip(msg):
 
 def test_float32_latent_precision():
     from apc_msgs.msg import DisturbanceEstimate
+
     m = DisturbanceEstimate(latent=[math.pi, -1e-3])
     back = deserialize_message(serialize_message(m), DisturbanceEstimate)
     assert back.latent.typecode == 'f'  # unbounded float32[] -> array.array('f')
@@ -75,6 +87,7 @@ def test_float32_latent_precision():
 def test_arrays_are_unbounded_and_documented_lengths():
     # Unbounded so that a wrong-length command can be sent (and rejected by the simulator).
     from apc_msgs.msg import ActuatorCommand
+
     types = ActuatorCommand.get_fields_and_field_types()
     assert types['joint_position_targets_rad'] == 'sequence<double>'
     assert types['thrusts_n'] == 'sequence<double>'
@@ -85,6 +98,7 @@ def test_arrays_are_unbounded_and_documented_lengths():
 
 def test_service_types_have_request_response():
     from apc_msgs.srv import InjectFault, SetDisturbance
+
     assert set(InjectFault.Request.get_fields_and_field_types()) == {'thruster_index', 'health'}
     assert set(SetDisturbance.Request.get_fields_and_field_types()) == {'use_random_process', 'force_n'}
     for srv in (InjectFault, SetDisturbance):

@@ -1,11 +1,11 @@
 """`ros2 run` starts both nodes; they exit 0 on SIGINT and SIGTERM; unknown names are listed."""
+
 import os
 import shutil
 import signal
 import subprocess
 
 import pytest
-
 from conftest import node_env, require_sourced_env
 
 require_sourced_env()
@@ -36,8 +36,7 @@ def test_node_starts_and_exits_0_on_signal(start_node, pkg, exe, sig):
 
 
 def _run(*args):
-    return subprocess.run(['ros2', *args], env=node_env(), capture_output=True, text=True,
-                          timeout=60)
+    return subprocess.run(['ros2', *args], env=node_env(), capture_output=True, text=True, timeout=60)
 
 
 def test_unknown_package_lists_known_packages():
@@ -68,9 +67,11 @@ def test_shim_other_verbs_say_not_available():
 def test_shim_uses_execv_so_pid_is_the_node():
     # os.execv: the pid we signal is the node itself (no wrapper process in between).
     import sys
+
     code = 'import os,sys; print(os.getpid(), flush=True)'
     # a throwaway executable in a fake ament prefix
     import tempfile
+
     with tempfile.TemporaryDirectory() as d:
         os.makedirs(f'{d}/share/ament_index/resource_index/packages')
         open(f'{d}/share/ament_index/resource_index/packages/apc_fake_pkg', 'w').close()
@@ -80,8 +81,7 @@ def test_shim_uses_execv_so_pid_is_the_node():
             f.write(f'#!{sys.executable}\n{code}\n')
         os.chmod(exe, 0o755)
         env = node_env(AMENT_PREFIX_PATH=f"{d}:{os.environ['AMENT_PREFIX_PATH']}")
-        p = subprocess.Popen(['ros2', 'run', 'apc_fake_pkg', 'pid'], env=env,
-                             stdout=subprocess.PIPE, text=True)
+        p = subprocess.Popen(['ros2', 'run', 'apc_fake_pkg', 'pid'], env=env, stdout=subprocess.PIPE, text=True)
         out, _ = p.communicate(timeout=60)
         assert p.returncode == 0
         assert int(out.split()[0]) == p.pid

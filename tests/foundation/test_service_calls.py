@@ -1,4 +1,5 @@
 """call_with_resend: an unanswered request is sent again; nothing answering gives None in time."""
+
 from __future__ import annotations
 
 import time
@@ -32,8 +33,9 @@ class _DropsFirstResponses:
 
 def test_a_dropped_response_is_recovered_by_sending_again():
     client, resends = _DropsFirstResponses(answer_from=3), []
-    response = call_with_resend(client, "reset", poll_future, timeout_s=5.0, resend_s=0.05,
-                                on_resend=lambda: resends.append(1))
+    response = call_with_resend(
+        client, "reset", poll_future, timeout_s=5.0, resend_s=0.05, on_resend=lambda: resends.append(1)
+    )
     assert response == "response to reset"
     assert len(client.sent) == 3 and len(client.removed) == 2 and len(resends) == 2
 

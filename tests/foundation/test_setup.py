@@ -1,4 +1,5 @@
 """scripts/setup.sh: the second run is a no-op; missing prerequisites stop it at once."""
+
 import os
 import shutil
 import subprocess
@@ -6,7 +7,6 @@ import sys
 import time
 
 import pytest
-
 from conftest import REPO_ROOT
 
 SETUP = str(REPO_ROOT / 'scripts' / 'setup.sh')
@@ -15,8 +15,7 @@ BASE_PYTHON = getattr(sys, '_base_executable', None) or sys.executable
 
 def _setup(env=None, timeout=1800):
     t0 = time.monotonic()
-    r = subprocess.run(['bash', SETUP], env=env, capture_output=True, text=True, timeout=timeout,
-                       cwd=REPO_ROOT)
+    r = subprocess.run(['bash', SETUP], env=env, capture_output=True, text=True, timeout=timeout, cwd=REPO_ROOT)
     return r, time.monotonic() - t0
 
 
@@ -42,8 +41,25 @@ def _tool_dir(tmp_path, omit):
     """A PATH dir holding symlinks to the tools setup.sh's checks need, minus ``omit``."""
     d = tmp_path / 'bin'
     d.mkdir()
-    for tool in ('bash', 'env', 'cmake', 'make', 'g++', 'c++', 'cc', 'gcc', 'sha256sum',
-                 'cut', 'date', 'dirname', 'cat', 'grep', 'readlink', 'ln', 'mkdir'):
+    for tool in (
+        'bash',
+        'env',
+        'cmake',
+        'make',
+        'g++',
+        'c++',
+        'cc',
+        'gcc',
+        'sha256sum',
+        'cut',
+        'date',
+        'dirname',
+        'cat',
+        'grep',
+        'readlink',
+        'ln',
+        'mkdir',
+    ):
         if tool in omit:
             continue
         src = shutil.which(tool)
@@ -54,12 +70,15 @@ def _tool_dir(tmp_path, omit):
 
 def _check_only(tmp_path, omit=(), python=BASE_PYTHON):
     d = _tool_dir(tmp_path, omit)
-    env = {'PATH': str(d), 'HOME': os.environ.get('HOME', '/root'),
-           'APC_SETUP_CHECK_ONLY': '1', 'APC_PYTHON': str(python),
-           'APC_VENV_ROOT': str(tmp_path / 'venvs')}
+    env = {
+        'PATH': str(d),
+        'HOME': os.environ.get('HOME', '/root'),
+        'APC_SETUP_CHECK_ONLY': '1',
+        'APC_PYTHON': str(python),
+        'APC_VENV_ROOT': str(tmp_path / 'venvs'),
+    }
     t0 = time.monotonic()
-    r = subprocess.run([str(d / 'bash'), SETUP], env=env, capture_output=True, text=True,
-                       timeout=60)
+    r = subprocess.run([str(d / 'bash'), SETUP], env=env, capture_output=True, text=True, timeout=60)
     return r, time.monotonic() - t0
 
 

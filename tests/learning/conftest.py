@@ -20,9 +20,25 @@ def smoke_bundles(tmp_path_factory) -> dict[str, Path]:
     for config in ("apc32", "ppo"):
         out = root / "policies" / config
         result = subprocess.run(
-            [sys.executable, str(REPO / "scripts" / "train.py"), "--config", config, "--smoke", "--quiet",
-             "--runs", str(root / "runs"), "--export", str(out), "--threads", "1"],
-            capture_output=True, text=True, timeout=240, env={**os.environ, "OMP_NUM_THREADS": "1"})
+            [
+                sys.executable,
+                str(REPO / "scripts" / "train.py"),
+                "--config",
+                config,
+                "--smoke",
+                "--quiet",
+                "--runs",
+                str(root / "runs"),
+                "--export",
+                str(out),
+                "--threads",
+                "1",
+            ],
+            capture_output=True,
+            text=True,
+            timeout=240,
+            env={**os.environ, "OMP_NUM_THREADS": "1"},
+        )
         assert result.returncode == 0, result.stdout[-2000:] + result.stderr[-3000:]
         bundles[config] = out
     bundles["runs"] = root / "runs"

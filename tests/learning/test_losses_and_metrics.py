@@ -149,7 +149,9 @@ def test_mean_ci95():
     # small samples take Student's t (8 values: 7 degrees of freedom, 2.365), not the normal 1.96
     eight = np.arange(8.0)
     assert metrics.mean_ci95(eight)[1] == pytest.approx(2.365 * np.std(eight, ddof=1) / math.sqrt(8))
-    assert metrics.mean_ci95(np.arange(30.0))[1] == pytest.approx(2.045 * np.std(np.arange(30.0), ddof=1) / math.sqrt(30))
+    assert metrics.mean_ci95(np.arange(30.0))[1] == pytest.approx(
+        2.045 * np.std(np.arange(30.0), ddof=1) / math.sqrt(30)
+    )
 
 
 def test_compare_pairs_the_same_seeded_episodes_and_falls_back_to_welch():
@@ -159,10 +161,18 @@ def test_compare_pairs_the_same_seeded_episodes_and_falls_back_to_welch():
     # -0.02 m/s (RMSE; episode 3's PPO RMSE is NaN, so that pair is left out)
     base = np.array([0.80, 0.90, 0.70, 0.95, 0.85])
     rmse = np.array([0.30, 0.10, 0.40, 0.20, 0.25])
-    apc = {"seed": 7, "disturbance_n": 50.0, "per_episode_tracking": list(base + 0.01),
-           "per_episode_rmse": list(rmse - 0.02)}
-    ppo = {"seed": 7, "disturbance_n": 50.0, "per_episode_tracking": list(base),
-           "per_episode_rmse": [0.30, 0.10, 0.40, math.nan, 0.25]}
+    apc = {
+        "seed": 7,
+        "disturbance_n": 50.0,
+        "per_episode_tracking": list(base + 0.01),
+        "per_episode_rmse": list(rmse - 0.02),
+    }
+    ppo = {
+        "seed": 7,
+        "disturbance_n": 50.0,
+        "per_episode_tracking": list(base),
+        "per_episode_rmse": [0.30, 0.10, 0.40, math.nan, 0.25],
+    }
     paired = compare(apc, ppo)
     assert paired["method"] == "paired"
     assert paired["tracking_diff"][0] == pytest.approx(0.01)
@@ -195,11 +205,16 @@ def test_config_overrides_set_fields_and_refuse_unknown_names():
     assert make_config("apc32").stage1.runner["actor"]["hidden_dims"] == [32, 32]  # not shared
     default = make_config("apc32").stage2.env_overrides
     assert cfg.stage2.env_overrides["fault_probability"] == default["fault_probability"]  # the others stay
-    for bad, message in [("stage2.minibatches=6", "no field"), ("stage2.env.fault_onst=period", "fault_onst"),
-                         ("stage2.env.fault_onset=sometimes", "fault_onset"), ("stage3.epochs=2", "override must"),
-                         ("stage2.epochs", "override must"), ("stage2.env.noise={}", "nested group"),
-                         ("stage1.runner.actor.hiden_dims=[8]", "no key 'actor.hiden_dims'"),
-                         ("stage2.runner.actor.hidden_dims=[8]", "override must")]:
+    for bad, message in [
+        ("stage2.minibatches=6", "no field"),
+        ("stage2.env.fault_onst=period", "fault_onst"),
+        ("stage2.env.fault_onset=sometimes", "fault_onset"),
+        ("stage3.epochs=2", "override must"),
+        ("stage2.epochs", "override must"),
+        ("stage2.env.noise={}", "nested group"),
+        ("stage1.runner.actor.hiden_dims=[8]", "no key 'actor.hiden_dims'"),
+        ("stage2.runner.actor.hidden_dims=[8]", "override must"),
+    ]:
         with pytest.raises(ValueError, match=message):
             apply_override(cfg, bad)
     with pytest.raises(ValueError, match="has no stage2"):

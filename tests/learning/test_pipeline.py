@@ -11,9 +11,9 @@ import pytest
 import torch
 from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
 
+from apc_common.observation import HISTORY_LENGTH, OBS_DIM, PRIVILEGED_DIM
 from apc_controller.learning.bundle import BundleError, PolicyBundle
 from apc_controller.learning.models import Predictor, StudentEncoder, TeacherEncoder
-from apc_sim.observation import HISTORY_LENGTH, OBS_DIM, PRIVILEGED_DIM
 
 REPO = Path(__file__).resolve().parents[2]
 
@@ -32,8 +32,7 @@ def test_smoke_pipeline_writes_checkpoints_logs_and_bundles(smoke_bundles):
     # rsl-rl saves model_<it>.pt after every chunk (iterations 0, 1, 2 here); only every 500th is kept
     assert sorted(p.name for p in (runs / "apc32_smoke" / "stage1").glob("model_*.pt")) == ["model_0.pt"]
     manifest = json.loads((smoke_bundles["apc32"] / "manifest.json").read_text())
-    for key in ("config", "seed", "stage1", "stage2", "machine", "git_commit", "weights_sha256",
-                "command_wall_time_s"):
+    for key in ("config", "seed", "stage1", "stage2", "machine", "git_commit", "weights_sha256", "command_wall_time_s"):
         assert key in manifest
     assert manifest["kind"] == "apc" and manifest["has_student"] and manifest["has_predictor"]
     ppo = json.loads((smoke_bundles["ppo"] / "manifest.json").read_text())
@@ -43,20 +42,32 @@ def test_smoke_pipeline_writes_checkpoints_logs_and_bundles(smoke_bundles):
 def test_network_shapes_match_the_paper(smoke_bundles):
     bundle = PolicyBundle(smoke_bundles["apc32"])
     policy_layers = [m for m in bundle.actor.mlp if isinstance(m, torch.nn.Linear)]
-    assert [(l.in_features, l.out_features) for l in policy_layers] == [(OBS_DIM + 32, 32), (32, 32), (32, 16)]
+    assert [(layer.in_features, layer.out_features) for layer in policy_layers] == [
+        (OBS_DIM + 32, 32),
+        (32, 32),
+        (32, 16),
+    ]
     teacher = [m for m in bundle.actor.teacher_encoder.mlp if isinstance(m, torch.nn.Linear)]
-    assert [(l.in_features, l.out_features) for l in teacher] == [(PRIVILEGED_DIM, 32), (32, 32), (32, 32)]
+    assert [(layer.in_features, layer.out_features) for layer in teacher] == [(PRIVILEGED_DIM, 32), (32, 32), (32, 32)]
     # The default student is larger than the paper's (64 channels, a hidden head layer of 128); the paper's
     # own CNN is a configuration, checked layer by layer in the next test.
     conv1, conv2 = [m for m in bundle.student.conv if isinstance(m, torch.nn.Conv1d)]
     assert (conv1.in_channels, conv1.out_channels, conv1.kernel_size, conv1.stride) == (OBS_DIM, 64, (3,), (2,))
     assert (conv2.in_channels, conv2.out_channels, conv2.kernel_size, conv2.stride) == (64, 64, (5,), (1,))
     head = [m for m in bundle.student.head.modules() if isinstance(m, torch.nn.Linear)]
-    assert [(l.in_features, l.out_features) for l in head] == [(20 * 64, 128), (128, 32)]
+    assert [(layer.in_features, layer.out_features) for layer in head] == [(20 * 64, 128), (128, 32)]
     predictor = [m for m in bundle.predictor.mlp if isinstance(m, torch.nn.Linear)]
-    assert [(l.in_features, l.out_features) for l in predictor] == [(32, 32), (32, 32), (32, PRIVILEGED_DIM)]
-    assert bundle.student.architecture() == {"channels": [64, 64], "kernels": [3, 5], "strides": [2, 1],
-                                             "head_hidden_dims": [128]}
+    assert [(layer.in_features, layer.out_features) for layer in predictor] == [
+        (32, 32),
+        (32, 32),
+        (32, PRIVILEGED_DIM),
+    ]
+    assert bundle.student.architecture() == {
+        "channels": [64, 64],
+        "kernels": [3, 5],
+        "strides": [2, 1],
+        "head_hidden_dims": [128],
+    }
     for latent in (16, 64):
         assert StudentEncoder(latent)(torch.zeros(2, HISTORY_LENGTH, OBS_DIM)).shape == (2, latent)
         assert TeacherEncoder(latent)(torch.zeros(2, PRIVILEGED_DIM)).shape == (2, latent)
@@ -128,6 +139,7 @@ def test_a_pickle_in_place_of_the_weights_is_refused_without_running_it(smoke_bu
     (bundle / "weights.safetensors").write_bytes(pickle.dumps(Exploit()))
     manifest = json.loads((bundle / "manifest.json").read_text())
     import hashlib
+
     manifest["weights_sha256"] = hashlib.sha256((bundle / "weights.safetensors").read_bytes()).hexdigest()
     (bundle / "manifest.json").write_text(json.dumps(manifest))
     with pytest.raises(BundleError):
@@ -149,14 +161,20 @@ def test_a_malformed_or_mismatched_student_architecture_is_refused(smoke_bundles
     message, and a size that does not fit the weights is an architecture mismatch."""
     bundle = _copy(smoke_bundles["apc32"], tmp_path)
     manifest = json.loads((bundle / "manifest.json").read_text())
-    assert manifest["student_cfg"] == {"channels": [64, 64], "kernels": [3, 5], "strides": [2, 1],
-                                       "head_hidden_dims": [128]}
-    for bad, message in ((["channels", "__import__('os')"], "student_cfg.channels must be a list"),
-                         (["channels", [32, -1]], "student_cfg.channels must be a list"),
-                         (["kernels", [3]], "student_cfg.kernels must be a list"),
-                         (["strides", 2], "student_cfg.strides must be a list"),
-                         (["activation", ["relu"]], "student_cfg must be a dict with keys"),
-                         (["channels", [32, 32]], "architecture")):
+    assert manifest["student_cfg"] == {
+        "channels": [64, 64],
+        "kernels": [3, 5],
+        "strides": [2, 1],
+        "head_hidden_dims": [128],
+    }
+    for bad, message in (
+        (["channels", "__import__('os')"], "student_cfg.channels must be a list"),
+        (["channels", [32, -1]], "student_cfg.channels must be a list"),
+        (["kernels", [3]], "student_cfg.kernels must be a list"),
+        (["strides", 2], "student_cfg.strides must be a list"),
+        (["activation", ["relu"]], "student_cfg must be a dict with keys"),
+        (["channels", [32, 32]], "architecture"),
+    ):
         broken = {**manifest, "student_cfg": {**manifest["student_cfg"], bad[0]: bad[1]}}
         (bundle / "manifest.json").write_text(json.dumps(broken))
         with pytest.raises(BundleError, match=message):
@@ -173,11 +191,34 @@ def test_the_papers_student_is_a_configuration_recorded_in_its_bundle(smoke_bund
     from apc_controller.learning.runners import build_student
 
     out = tmp_path / "paper"
-    command = [sys.executable, str(REPO / "scripts" / "train.py"), "--config", "apc32", "--smoke", "--quiet",
-               "--threads", "1", "--runs", str(tmp_path / "runs"), "--teacher-bundle", str(smoke_bundles["apc32"])]
-    result = subprocess.run(command + ["--export", str(out), "--set", "stage2.student_channels=[32,32]",
-                                       "--set", "stage2.student_head_hidden_dims=[]"],
-                            capture_output=True, text=True, timeout=240)
+    command = [
+        sys.executable,
+        str(REPO / "scripts" / "train.py"),
+        "--config",
+        "apc32",
+        "--smoke",
+        "--quiet",
+        "--threads",
+        "1",
+        "--runs",
+        str(tmp_path / "runs"),
+        "--teacher-bundle",
+        str(smoke_bundles["apc32"]),
+    ]
+    result = subprocess.run(
+        command
+        + [
+            "--export",
+            str(out),
+            "--set",
+            "stage2.student_channels=[32,32]",
+            "--set",
+            "stage2.student_head_hidden_dims=[]",
+        ],
+        capture_output=True,
+        text=True,
+        timeout=240,
+    )
     assert result.returncode == 0, result.stderr[-2000:]
     assert json.loads((out / "manifest.json").read_text())["student_cfg"]["head_hidden_dims"] == []
     bundle = PolicyBundle(out)
@@ -196,8 +237,14 @@ def test_the_papers_student_is_a_configuration_recorded_in_its_bundle(smoke_bund
             build_student(32, cfg.stage2)
 
 
-@pytest.mark.parametrize("key, value", [("joint_action_scale_rad", 0.25), ("thrust_limits_n", [-40.0, 60.0]),
-                                        ("thruster_geometry", {"cant_outward_rad": 0.5})])
+@pytest.mark.parametrize(
+    "key, value",
+    [
+        ("joint_action_scale_rad", 0.25),
+        ("thrust_limits_n", [-40.0, 60.0]),
+        ("thruster_geometry", {"cant_outward_rad": 0.5}),
+    ],
+)
 def test_interface_or_robot_mismatch_is_refused_naming_the_difference(smoke_bundles, tmp_path, key, value):
     """A bundle trained for another action scaling, thrust limit or thruster layout must not load (it
     would act on a robot it was not trained for); the error names what differs."""
@@ -220,7 +267,11 @@ def test_shipped_policies_load_and_act(name):
 
 
 def test_shipped_policies_are_small():
-    total = sum(f.stat().st_size for f in (REPO / "policies").rglob("*") if f.is_file()) if (REPO / "policies").exists() else 0
+    total = (
+        sum(f.stat().st_size for f in (REPO / "policies").rglob("*") if f.is_file())
+        if (REPO / "policies").exists()
+        else 0
+    )
     assert total < 5 * 1024 * 1024
 
 
@@ -249,10 +300,11 @@ def test_teacher_evaluation_runs_a_stage1_checkpoint_on_the_true_privileged_vect
     apc = TeacherPolicy(make_config("apc32_smoke"), smoke_bundles["runs"] / "apc32_smoke" / "stage1" / "checkpoint.pt")
     actions = apc.controller(2).step(obs, privileged).actions
     assert actions.shape == (2, 16) and np.isfinite(actions).all()
-    assert not np.allclose(actions[0], actions[1])
+    # float32 rows of one batch may take different BLAS kernels: compare with float32 tolerances
+    assert np.abs(actions[0] - actions[1]).max() > 1e-3
     ppo = TeacherPolicy(make_config("ppo_smoke"), smoke_bundles["runs"] / "ppo_smoke" / "stage1" / "checkpoint.pt")
     ppo_actions = ppo.controller(2).step(obs, privileged).actions
-    np.testing.assert_allclose(ppo_actions[0], ppo_actions[1])
+    np.testing.assert_allclose(ppo_actions[0], ppo_actions[1], rtol=1e-5, atol=1e-6)
     result = evaluate_tracking(apc, 50.0, episodes=2, seed=5, nthread=1)
     assert 0.0 <= result["tracking"][0] <= 1.0 and "disturbance_mae_n" not in result
     assert sum(result["tracking_deficit"].values()) == pytest.approx(1.0 - result["tracking"][0], abs=1e-9)
@@ -263,11 +315,22 @@ def test_evaluate_script_prints_a_teacher_table_and_refuses_an_unknown_config(sm
     import sys
 
     checkpoint = smoke_bundles["runs"] / "apc32_smoke" / "stage1" / "checkpoint.pt"
-    command = [sys.executable, str(REPO / "scripts" / "evaluate.py"), "--teacher", str(checkpoint),
-               "--episodes", "2", "--levels", "0", "--threads", "1"]
+    command = [
+        sys.executable,
+        str(REPO / "scripts" / "evaluate.py"),
+        "--teacher",
+        str(checkpoint),
+        "--episodes",
+        "2",
+        "--levels",
+        "0",
+        "--threads",
+        "1",
+    ]
     out = tmp_path / "teacher.json"
-    result = subprocess.run(command + ["--config", "apc32_smoke", "--json", str(out)], capture_output=True,
-                            text=True, timeout=120)
+    result = subprocess.run(
+        command + ["--config", "apc32_smoke", "--json", str(out)], capture_output=True, text=True, timeout=120
+    )
     assert result.returncode == 0, result.stderr[-2000:]
     assert "| 0 | " in result.stdout and "| teacher | 0 |" in result.stdout and "yaw_rate" in result.stdout
     written = json.loads(out.read_text())
@@ -275,8 +338,12 @@ def test_evaluate_script_prints_a_teacher_table_and_refuses_an_unknown_config(sm
     assert f"| 0 | {written['tracking']['0']['tracking'][0]:.3f} ± " in result.stdout
     bad = subprocess.run(command + ["--config", "apc33"], capture_output=True, text=True, timeout=120)
     assert bad.returncode == 2 and "unknown training configuration 'apc33'" in bad.stderr
-    no_teacher = subprocess.run([sys.executable, str(REPO / "scripts" / "evaluate.py"), "--json", str(out)],
-                                capture_output=True, text=True, timeout=120)
+    no_teacher = subprocess.run(
+        [sys.executable, str(REPO / "scripts" / "evaluate.py"), "--json", str(out)],
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
     assert no_teacher.returncode == 2 and "--json goes with --teacher" in no_teacher.stderr
 
 
@@ -288,7 +355,7 @@ def test_compare_results_pairs_two_evaluations_of_the_same_episodes(tmp_path):
 
     from apc_controller.evaluation.evaluate import compare
 
-    script = [sys.executable, str(REPO / "scripts" / "compare_results.py")]
+    script = [sys.executable, str(REPO / "scripts" / "analysis" / "compare_results.py")]
     apc, ppo = REPO / "policies" / "apc32", REPO / "policies" / "ppo"
     result = subprocess.run(script + [str(apc), str(ppo)], capture_output=True, text=True, timeout=120)
     assert result.returncode == 0, result.stderr[-2000:]
@@ -301,8 +368,9 @@ def test_compare_results_pairs_two_evaluations_of_the_same_episodes(tmp_path):
     other = json.loads((ppo / "evaluation.json").read_text())
     other["tracking"] = {"50": {**other["tracking"]["50"], "seed": 7}}  # another episode set, one level
     (tmp_path / "other.json").write_text(json.dumps(other))
-    welch = subprocess.run(script + [str(apc), str(tmp_path / "other.json")], capture_output=True, text=True,
-                           timeout=120)
+    welch = subprocess.run(
+        script + [str(apc), str(tmp_path / "other.json")], capture_output=True, text=True, timeout=120
+    )
     assert welch.returncode == 0 and "| welch |" in welch.stdout and "| 0 |" not in welch.stdout
     (tmp_path / "broken.json").write_text('{"tracking": {"0": {"tracking": [0.9, 0.01]}}}')
     for bad in (tmp_path / "broken.json", tmp_path / "missing.json", REPO / "README.md"):
@@ -317,8 +385,22 @@ def test_evaluate_script_writes_results_manifest_metrics_and_the_hold_still_tabl
     import sys
 
     shutil.copytree(smoke_bundles["apc32"], tmp_path / "apc32")
-    command = [sys.executable, str(REPO / "scripts" / "evaluate.py"), "--root", str(tmp_path), "--episodes", "2",
-               "--levels", "0", "--fault-episodes", "2", "--scenario-episodes", "2", "--threads", "1"]
+    command = [
+        sys.executable,
+        str(REPO / "scripts" / "evaluate.py"),
+        "--root",
+        str(tmp_path),
+        "--episodes",
+        "2",
+        "--levels",
+        "0",
+        "--fault-episodes",
+        "2",
+        "--scenario-episodes",
+        "2",
+        "--threads",
+        "1",
+    ]
     result = subprocess.run(command, capture_output=True, text=True, timeout=600)
     assert result.returncode == 0, result.stderr[-2000:]
     stored = json.loads((tmp_path / "apc32" / "evaluation.json").read_text())
@@ -356,7 +438,9 @@ def test_evaluate_report_only_rebuilds_the_tables_from_stored_results(tmp_path):
     mean, half = expected["tracking_diff"]
     assert f"| 50 | {mean:.3f} ± {half:.3f} |" in report
     for name in ("apc32", "ppo"):  # nothing but the report written
-        assert (tmp_path / name / "manifest.json").read_bytes() == (REPO / "policies" / name / "manifest.json").read_bytes()
+        assert (tmp_path / name / "manifest.json").read_bytes() == (
+            REPO / "policies" / name / "manifest.json"
+        ).read_bytes()
     stored["ppo"]["seed"] += 1
     (tmp_path / "ppo" / "evaluation.json").write_text(json.dumps(stored["ppo"]))
     bad = subprocess.run(command, capture_output=True, text=True, timeout=120)
@@ -405,21 +489,41 @@ def test_a_new_student_trains_for_a_shipped_bundle_and_keeps_its_actor(smoke_bun
 
     source = smoke_bundles["apc32"]
     out = tmp_path / "new_student"
-    command = [sys.executable, str(REPO / "scripts" / "train.py"), "--config", "apc32", "--smoke", "--quiet",
-               "--threads", "1", "--runs", str(tmp_path / "runs"), "--seed", "11"]
-    result = subprocess.run(command + ["--teacher-bundle", str(source), "--export", str(out)],
-                            capture_output=True, text=True, timeout=240)
+    command = [
+        sys.executable,
+        str(REPO / "scripts" / "train.py"),
+        "--config",
+        "apc32",
+        "--smoke",
+        "--quiet",
+        "--threads",
+        "1",
+        "--runs",
+        str(tmp_path / "runs"),
+        "--seed",
+        "11",
+    ]
+    result = subprocess.run(
+        command + ["--teacher-bundle", str(source), "--export", str(out)], capture_output=True, text=True, timeout=240
+    )
     assert result.returncode == 0, result.stderr[-2000:]
     old, new = load_file(str(source / "weights.safetensors")), load_file(str(out / "weights.safetensors"))
     actor_keys = [k for k in old if k.startswith("actor.")]
     assert actor_keys and all(torch.equal(old[k], new[k]) for k in actor_keys)
     assert not torch.equal(old["student.conv.0.weight"], new["student.conv.0.weight"])  # seed 11: a new student
     manifest = json.loads((out / "manifest.json").read_text())
-    assert manifest["teacher_bundle"]["weights_sha256"] == json.loads((source / "manifest.json").read_text())["weights_sha256"]
+    assert (
+        manifest["teacher_bundle"]["weights_sha256"]
+        == json.loads((source / "manifest.json").read_text())["weights_sha256"]
+    )
     assert manifest["stage1"]["iterations"] == 3 and manifest["stage2"]["iterations"] == 3
 
-    wrong_size = subprocess.run([*command[:3], "apc16", *command[4:], "--teacher-bundle", str(source),
-                                 "--runs", str(tmp_path / "runs16")], capture_output=True, text=True, timeout=120)
+    wrong_size = subprocess.run(
+        [*command[:3], "apc16", *command[4:], "--teacher-bundle", str(source), "--runs", str(tmp_path / "runs16")],
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
     assert wrong_size.returncode == 2 and "does not fit configuration apc16_smoke" in wrong_size.stderr
     assert not (tmp_path / "runs16").exists()
     tampered = tmp_path / "tampered"
@@ -427,8 +531,12 @@ def test_a_new_student_trains_for_a_shipped_bundle_and_keeps_its_actor(smoke_bun
     weights = bytearray((tampered / "weights.safetensors").read_bytes())
     weights[-1] ^= 0xFF
     (tampered / "weights.safetensors").write_bytes(bytes(weights))
-    refused = subprocess.run(command + ["--teacher-bundle", str(tampered), "--runs", str(tmp_path / "runs_t")],
-                             capture_output=True, text=True, timeout=120)
+    refused = subprocess.run(
+        command + ["--teacher-bundle", str(tampered), "--runs", str(tmp_path / "runs_t")],
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
     assert refused.returncode == 2 and "tampered" in refused.stderr and not (tmp_path / "runs_t").exists()
 
 
@@ -442,19 +550,30 @@ def test_command_response_holds_each_command_and_reports_the_steady_velocity(smo
     commands = np.array([[1.0, 0.0, 0.0, 0.0], [-1.0, 0.0, 0.0, 0.0]])
     shipped = REPO / "policies" / "apc32"
     if (shipped / "manifest.json").exists():
-        rows = evaluate_command_response(PolicyBundle(shipped), commands, episodes=2, seed=1, duration_s=4.0,
-                                         settle_s=3.0, nthread=1)
+        rows = evaluate_command_response(
+            PolicyBundle(shipped), commands, episodes=2, seed=1, duration_s=4.0, settle_s=3.0, nthread=1
+        )
         assert [r["command"] for r in rows] == commands.tolist()
         assert rows[0]["response"][0] > 0.7 and rows[1]["response"][0] < -0.7
         for r in rows:
             np.testing.assert_allclose(np.subtract(r["response"], r["command"]), r["error"])
             assert r["terminated"] == 0 and r["linear_error_mps"] >= abs(r["error"][0]) - 1e-9
-    teacher = TeacherPolicy(make_config("apc32_smoke"), smoke_bundles["runs"] / "apc32_smoke" / "stage1" / "checkpoint.pt")
+    teacher = TeacherPolicy(
+        make_config("apc32_smoke"), smoke_bundles["runs"] / "apc32_smoke" / "stage1" / "checkpoint.pt"
+    )
     rows = evaluate_command_response(teacher, commands[:1], episodes=2, seed=1, duration_s=1.0, settle_s=0.5, nthread=1)
     assert len(rows) == 1 and rows[0]["episodes"] == 2
     assert np.isfinite(rows[0]["linear_error_mps"]) or rows[0]["terminated"] == 2  # nan only if none survived
-    pushed = evaluate_command_response(teacher, commands[:1], episodes=2, seed=1, duration_s=1.0, settle_s=0.5,
-                                       push_world_n=(80.0, 0.0, 0.0), nthread=1)
+    pushed = evaluate_command_response(
+        teacher,
+        commands[:1],
+        episodes=2,
+        seed=1,
+        duration_s=1.0,
+        settle_s=0.5,
+        push_world_n=(80.0, 0.0, 0.0),
+        nthread=1,
+    )
     assert not np.allclose(pushed[0]["response"], rows[0]["response"])  # the held force acts
     with pytest.raises(ValueError, match="commands must be"):
         evaluate_command_response(teacher, np.zeros((2, 3)))
@@ -464,9 +583,10 @@ def test_command_response_script_prints_a_table_and_needs_a_policy(smoke_bundles
     import subprocess
     import sys
 
-    script = [sys.executable, str(REPO / "scripts" / "command_response.py")]
-    ok = subprocess.run(script + [str(smoke_bundles["apc32"]), "--episodes", "1"], capture_output=True, text=True,
-                        timeout=300)
+    script = [sys.executable, str(REPO / "scripts" / "analysis" / "command_response.py")]
+    ok = subprocess.run(
+        script + [str(smoke_bundles["apc32"]), "--episodes", "1"], capture_output=True, text=True, timeout=300
+    )
     assert ok.returncode == 0, ok.stderr[-2000:]
     assert "| (+0.00, +0.00, +0.00, +0.00) |" in ok.stdout and "| (+0.00, -0.50, +0.00, +0.00) |" in ok.stdout
     none = subprocess.run(script, capture_output=True, text=True, timeout=120)
@@ -476,9 +596,9 @@ def test_command_response_script_prints_a_table_and_needs_a_policy(smoke_bundles
 
 
 def test_whole_pipeline_gives_stage2_its_own_torch_threads(tmp_path):
-    """Stage 1 runs torch on one thread; stage 2 of the same command must not inherit it (a whole-pipeline
-    run once trained the student on one thread, about 1.5x slower): without --threads it gets the
-    default (2 on this machine), with --torch-threads N both stages get N."""
+    """Stage 1 runs torch on one thread; stage 2 of the same command must not inherit it (on one thread
+    the student trains about 1.5x slower): without --threads it gets the default (2 on this machine),
+    with --torch-threads N both stages get N."""
     import subprocess
     import sys
 
@@ -487,8 +607,12 @@ def test_whole_pipeline_gives_stage2_its_own_torch_threads(tmp_path):
     base = [sys.executable, str(REPO / "scripts" / "train.py"), "--config", "apc32", "--smoke", "--quiet"]
     for extra, expected in (([], (1, default_nthread())), (["--torch-threads", "1"], (1, 1))):
         out = tmp_path / f"bundle{len(extra)}"
-        result = subprocess.run(base + ["--runs", str(tmp_path / f"runs{len(extra)}"), "--export", str(out)] + extra,
-                                capture_output=True, text=True, timeout=240)
+        result = subprocess.run(
+            base + ["--runs", str(tmp_path / f"runs{len(extra)}"), "--export", str(out)] + extra,
+            capture_output=True,
+            text=True,
+            timeout=240,
+        )
         assert result.returncode == 0, result.stderr[-2000:]
         recorded = json.loads((out / "manifest.json").read_text())["machine"]
         assert (recorded["torch_threads_stage1"], recorded["torch_threads_stage2"]) == expected

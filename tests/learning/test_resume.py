@@ -68,21 +68,30 @@ def test_stage2_resumed_after_an_interruption_equals_the_straight_run(straight_r
     collected before the interruption, so the ring must come back with the checkpoint)."""
     _, stage1, straight = straight_run
     if replay_iterations is not None:
-        straight, _ = train_stage2(_smoke(replay_iterations=replay_iterations), stage1.checkpoint,
-                                   tmp_path / "straight", resume=False, nthread=1, quiet=True)
-    first, _ = train_stage2(_smoke(True, replay_iterations), stage1.checkpoint, tmp_path, resume=False,
-                            nthread=1, quiet=True)
+        straight, _ = train_stage2(
+            _smoke(replay_iterations=replay_iterations),
+            stage1.checkpoint,
+            tmp_path / "straight",
+            resume=False,
+            nthread=1,
+            quiet=True,
+        )
+    first, _ = train_stage2(
+        _smoke(True, replay_iterations), stage1.checkpoint, tmp_path, resume=False, nthread=1, quiet=True
+    )
     assert first.iterations == 1
-    resumed, _ = train_stage2(_smoke(replay_iterations=replay_iterations), stage1.checkpoint, tmp_path,
-                              resume=True, nthread=1, quiet=True)
+    resumed, _ = train_stage2(
+        _smoke(replay_iterations=replay_iterations), stage1.checkpoint, tmp_path, resume=True, nthread=1, quiet=True
+    )
     assert resumed.iterations == straight.iterations == 4
     _assert_same_tensors(safe_load(straight.checkpoint), safe_load(resumed.checkpoint), ("student", "predictor"))
 
 
 def _with_final_phase(cfg, from_iteration: int = 2):
     """A final phase with a much heavier thrust weight (every step's reward changes, so the weights must)."""
-    cfg.stage1 = dataclasses.replace(cfg.stage1, final_phase_from_iteration=from_iteration,
-                                     final_phase_env_overrides={"thrust_penalty": 0.05})
+    cfg.stage1 = dataclasses.replace(
+        cfg.stage1, final_phase_from_iteration=from_iteration, final_phase_env_overrides={"thrust_penalty": 0.05}
+    )
     return cfg
 
 
@@ -108,8 +117,9 @@ def test_a_final_phase_that_would_rebuild_the_env_is_refused_before_training(tmp
     from apc_controller.learning.runners import phase_env_configs
 
     cfg = _smoke()
-    cfg.stage1 = dataclasses.replace(cfg.stage1, final_phase_from_iteration=1,
-                                     final_phase_env_overrides={"episode_length_s": 5.0})
+    cfg.stage1 = dataclasses.replace(
+        cfg.stage1, final_phase_from_iteration=1, final_phase_env_overrides={"episode_length_s": 5.0}
+    )
     with pytest.raises(ValueError, match="cannot change episode_length_s"):
         train_stage1(cfg, tmp_path, resume=False, nthread=1, quiet=True)
     assert not (tmp_path / "stage1" / "checkpoint.pt").exists()

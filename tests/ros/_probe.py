@@ -3,6 +3,7 @@
 It runs in its own rclpy Context with its executor spinning in a background thread, so tests can
 poll what it recorded with ``conftest.wait_for``.
 """
+
 from __future__ import annotations
 
 import threading
@@ -10,20 +11,20 @@ import time
 from collections import defaultdict, deque
 
 import rclpy
+from diagnostic_msgs.msg import DiagnosticArray
+from geometry_msgs.msg import Twist
+from nav_msgs.msg import Odometry
 from rclpy.context import Context
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.qos import QoSHistoryPolicy, QoSProfile, QoSReliabilityPolicy
-
-from apc_msgs.msg import ActuatorCommand, DisturbanceEstimate, SimGroundTruth, ThrustFeedback
-from apc_controller.service_calls import call_with_resend, poll_future
-from apc_msgs.srv import InjectFault, SetDisturbance
-from diagnostic_msgs.msg import DiagnosticArray
-from geometry_msgs.msg import Twist
-from nav_msgs.msg import Odometry
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import Imu, JointState
 from std_srvs.srv import Trigger
+
+from apc_controller.service_calls import call_with_resend, poll_future
+from apc_msgs.msg import ActuatorCommand, DisturbanceEstimate, SimGroundTruth, ThrustFeedback
+from apc_msgs.srv import InjectFault, SetDisturbance
 
 # Deep reader queues: the probe must not drop what it is slow to take.
 SENSOR = QoSProfile(history=QoSHistoryPolicy.KEEP_LAST, depth=200, reliability=QoSReliabilityPolicy.BEST_EFFORT)
@@ -39,11 +40,22 @@ TOPICS = {
     "/apc/disturbance_estimate": (DisturbanceEstimate, RELIABLE),
     "/diagnostics": (DiagnosticArray, RELIABLE),
 }
-SERVICES = {"/sim/reset": Trigger, "/sim/inject_fault": InjectFault, "/sim/set_disturbance": SetDisturbance,
-            "/apc_node/reset": Trigger}
+SERVICES = {
+    "/sim/reset": Trigger,
+    "/sim/inject_fault": InjectFault,
+    "/sim/set_disturbance": SetDisturbance,
+    "/apc_node/reset": Trigger,
+}
 #: What most tests need.
-DEFAULT_TOPICS = ("/clock", "/odom", "/thrust_feedback", "/sim/ground_truth", "/apc/actuator_cmd",
-                  "/apc/disturbance_estimate", "/diagnostics")
+DEFAULT_TOPICS = (
+    "/clock",
+    "/odom",
+    "/thrust_feedback",
+    "/sim/ground_truth",
+    "/apc/actuator_cmd",
+    "/apc/disturbance_estimate",
+    "/diagnostics",
+)
 
 
 def stamp_s(msg) -> float:
@@ -59,7 +71,7 @@ class Probe:
         self.node = Node(name, context=self.ctx)
         self._lock = threading.Lock()
         self._msgs: dict[str, deque] = defaultdict(lambda: deque(maxlen=maxlen))
-        for topic in (topics or DEFAULT_TOPICS):
+        for topic in topics or DEFAULT_TOPICS:
             msg_type, qos = TOPICS[topic]
             self.node.create_subscription(msg_type, topic, self._recorder(topic), qos)
         self.cmd_vel_pub = self.node.create_publisher(Twist, "/cmd_vel", 10)
@@ -81,6 +93,7 @@ class Probe:
         def record(msg):
             with self._lock:
                 self._msgs[topic].append((time.monotonic(), msg))
+
         return record
 
     def _spin(self):
@@ -113,7 +126,7 @@ class Probe:
 
     def clear(self, topic: str | None = None) -> None:
         with self._lock:
-            for t in ([topic] if topic else list(self._msgs)):
+            for t in [topic] if topic else list(self._msgs):
                 self._msgs[t].clear()
 
     def sim_time(self) -> float:
@@ -123,7 +136,10 @@ class Probe:
 
     def wait_sim_time(self, t_s: float, timeout: float = 120.0) -> float:
         from ._util import wait_for
-        wait_for(lambda: self.sim_time() >= t_s, timeout=timeout, what=f"sim time {t_s:.2f} s (at {self.sim_time():.2f})")
+
+        wait_for(
+            lambda: self.sim_time() >= t_s, timeout=timeout, what=f"sim time {t_s:.2f} s (at {self.sim_time():.2f})"
+        )
         return self.sim_time()
 
     def window(self, topic: str, t0: float, t1: float) -> list:

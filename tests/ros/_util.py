@@ -3,6 +3,7 @@
 ``from conftest import ...`` is ambiguous when several test folders have a conftest.py without an
 __init__.py (pytest imports each as the module ``conftest``): this picks tests/conftest.py itself.
 """
+
 import importlib.util
 import sys
 from pathlib import Path

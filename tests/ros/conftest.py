@@ -4,6 +4,7 @@ Bundles: ``bundle_path`` is policies/apc32 when it exists (the trained APC polic
 bundle made once per session with ``scripts/train.py --smoke`` (about 20 s). ``trained_bundle``
 skips the behavioural tests until policies/apc32 exists (APC_TEST_TRAINED_POLICY overrides it).
 """
+
 from __future__ import annotations
 
 import os
@@ -24,8 +25,20 @@ def _is_bundle(path: Path) -> bool:
 
 
 def _smoke_bundle(config: str, out: Path) -> Path:
-    cmd = [sys.executable, str(REPO_ROOT / "scripts" / "train.py"), "--config", config, "--smoke", "--quiet",
-           "--threads", "1", "--runs", str(out / "runs"), "--export", str(out / "bundle")]
+    cmd = [
+        sys.executable,
+        str(REPO_ROOT / "scripts" / "train.py"),
+        "--config",
+        config,
+        "--smoke",
+        "--quiet",
+        "--threads",
+        "1",
+        "--runs",
+        str(out / "runs"),
+        "--export",
+        str(out / "bundle"),
+    ]
     r = subprocess.run(cmd, env=node_env(), cwd=REPO_ROOT, capture_output=True, text=True, timeout=900)
     assert r.returncode == 0, f"smoke training failed:\n{r.stdout}\n{r.stderr}"
     assert _is_bundle(out / "bundle")
@@ -58,12 +71,14 @@ def trained_bundle() -> Path:
 
 def ros_args(params: dict) -> list[str]:
     """``--ros-args -p name:=value ...`` with ROS-style values (true/false, [a, b])."""
+
     def fmt(v):
         if isinstance(v, bool):
             return "true" if v else "false"
         if isinstance(v, (list, tuple)):
             return "[" + ",".join(fmt(x) for x in v) + "]"
         return str(v)
+
     args = ["--ros-args"]
     for k, v in params.items():
         args += ["-p", f"{k}:={fmt(v)}"]
@@ -74,6 +89,7 @@ def ros_args(params: dict) -> list[str]:
 def probe(request):
     """The test's ROS participant; ``@pytest.mark.probe_topics(...)`` picks what it records."""
     from ._probe import Probe
+
     marker = request.node.get_closest_marker("probe_topics")
     p = Probe(topics=marker.args if marker else None)
     yield p
@@ -88,6 +104,7 @@ def pytest_configure(config):
 def stack(start_node):
     """Start the nodes: ``stack.sim(**params)``, ``stack.apc(policy_path, **params)``,
     ``stack.recorder(output, **params)`` -> NodeProcess."""
+
     def launch(package, executable, params, ready, timeout):
         p = start_node(["ros2", "run", package, executable, *ros_args(params)])
         if ready:
@@ -105,4 +122,5 @@ def stack(start_node):
         def recorder(self, output, wait=True, **params):
             params = {"use_sim_time": True, "output": str(output), **params}
             return launch("apc_controller", "recorder_node", params, wait and r"recorder_node started", 60)
+
     return Stack()

@@ -3,23 +3,22 @@
 These need the trained bundle policies/apc32 (skipped until it exists): a smoke bundle does not
 track or estimate anything.
 """
+
 from __future__ import annotations
 
 from ._util import require_sourced_env, wait_for
 
 require_sourced_env()  # before the ROS imports below
 
-import time
 
 import numpy as np
 import pytest
-
-from apc_msgs.srv import InjectFault, SetDisturbance
 from geometry_msgs.msg import Vector3
 from std_srvs.srv import Trigger
 
-from apc_sim import robot_spec as spec
-from apc_sim.observation import quat_wxyz_to_rotmat
+from apc_common import robot_spec as spec
+from apc_common.observation import quat_wxyz_to_rotmat
+from apc_msgs.srv import InjectFault, SetDisturbance
 
 from ._probe import stamp_s
 
@@ -44,6 +43,7 @@ def _first_truth(probe, predicate, what):
             if predicate(m):
                 return m
         return None
+
     return wait_for(find, timeout=60, what=what)
 
 
@@ -56,16 +56,25 @@ def _start(stack, probe, trained_bundle, **cmd):
     """
     probe.set_cmd_vel(**cmd)
     stack.apc(trained_bundle, **APC_PARAMS)
-    wait_for(lambda: probe.cmd_vel_pub.get_subscription_count() > 0, timeout=60,
-             what="apc_node subscribed to the probe's /cmd_vel")
+    wait_for(
+        lambda: probe.cmd_vel_pub.get_subscription_count() > 0,
+        timeout=60,
+        what="apc_node subscribed to the probe's /cmd_vel",
+    )
     sim = stack.sim()
     probe.wait_sim_time(0.5, timeout=120)
-    wait_for(lambda: probe.latest("/odom") is not None and probe.latest("/apc/actuator_cmd") is not None,
-             timeout=60, what="the probe receiving /odom and the controller's commands")
+    wait_for(
+        lambda: probe.latest("/odom") is not None and probe.latest("/apc/actuator_cmd") is not None,
+        timeout=60,
+        what="the probe receiving /odom and the controller's commands",
+    )
     # The probe seeing apc_node's subscription does not mean apc_node already receives the probe's
     # /cmd_vel (discovery is per direction): wait until its diagnostics say it follows the command.
-    wait_for(lambda: _diagnostics(probe).get("cmd_vel_timed_out") == "false", timeout=60,
-             what="apc_node following the probe's /cmd_vel (its /diagnostics)")
+    wait_for(
+        lambda: _diagnostics(probe).get("cmd_vel_timed_out") == "false",
+        timeout=60,
+        what="apc_node following the probe's /cmd_vel (its /diagnostics)",
+    )
     assert probe.call(Trigger, "/sim/reset", Trigger.Request()).success
     t0 = probe.sim_time()
     assert probe.call(Trigger, "/apc_node/reset", Trigger.Request()).success
@@ -81,8 +90,16 @@ def _diagnostics(probe) -> dict[str, str]:
 def _loop_events(probe, sim) -> str:
     """What the control loop went through (for failure messages): apc_node's event counts, sim watchdog."""
     d = _diagnostics(probe)
-    counts = {k: d.get(k) for k in ("cmd_vel_timeouts_total", "missed_ticks_total", "stale_events_total",
-                                    "deadline_misses_total", "compute_max_ms")}
+    counts = {
+        k: d.get(k)
+        for k in (
+            "cmd_vel_timeouts_total",
+            "missed_ticks_total",
+            "stale_events_total",
+            "deadline_misses_total",
+            "compute_max_ms",
+        )
+    }
     watchdog = sum("watchdog: no valid" in line for line in sim.lines)
     return f"apc_node {counts}; sim watchdog trips {watchdog}"
 
@@ -95,9 +112,9 @@ def test_forward_command_is_tracked(stack, probe, trained_bundle):
     assert abs(v[0] - 0.5) < 0.1, f"vx {v[0]:.3f} m/s after 3 s, commanded 0.5 ({_loop_events(probe, sim)})"
 
 
-# Told to hold still (every command zero), the shipped apc32 drifts at 0.136 +- 0.002 m/s over 5-10 s in 32
-# batched episodes (policies/EVALUATION.md, hold-still table); the apc32 shipped before 2026-12-17, trained
-# without the hold-station phase, drifted backwards at 0.23 m/s and would fail this bar.
+# Told to hold still (every command zero), policies/apc32 drifts at 0.136 +- 0.002 m/s over 5-10 s in 32
+# batched episodes (policies/EVALUATION.md, hold-still table); a policy trained without the hold-station
+# phase drifts backwards at about 0.23 m/s (docs/findings.md) and fails this bar.
 HOLD_STILL_DRIFT_BAR_MPS = 0.2
 
 
@@ -107,8 +124,9 @@ def test_zero_command_holds_station(stack, probe, trained_bundle):
     v = _mean_vx(probe, t0 + 5.0, t0 + 10.0)
     drift = float(np.linalg.norm(v))
     print(f"body velocity over 5-10 s with every command zero: {v.round(3).tolist()} (drift {drift:.3f} m/s)")
-    assert drift < HOLD_STILL_DRIFT_BAR_MPS, (f"drifts at {drift:.3f} m/s when told to hold still "
-                                              f"({_loop_events(probe, sim)})")
+    assert drift < HOLD_STILL_DRIFT_BAR_MPS, (
+        f"drifts at {drift:.3f} m/s when told to hold still ({_loop_events(probe, sim)})"
+    )
 
 
 def test_lateral_disturbance_is_estimated(stack, probe, trained_bundle):
@@ -120,8 +138,11 @@ def test_lateral_disturbance_is_estimated(stack, probe, trained_bundle):
     force = 50.0 * lateral / np.linalg.norm(lateral)
     req = SetDisturbance.Request(use_random_process=False, force_n=Vector3(x=force[0], y=force[1], z=0.0))
     assert probe.call(SetDisturbance, "/sim/set_disturbance", req).success
-    truth = _first_truth(probe, lambda m: abs(m.disturbance_force_n.x - force[0]) < 1e-9
-                         and abs(m.disturbance_force_n.y - force[1]) < 1e-9, "the disturbance in the ground truth")
+    truth = _first_truth(
+        probe,
+        lambda m: abs(m.disturbance_force_n.x - force[0]) < 1e-9 and abs(m.disturbance_force_n.y - force[1]) < 1e-9,
+        "the disturbance in the ground truth",
+    )
     t_d = stamp_s(truth)
     probe.wait_sim_time(t_d + 2.2, timeout=180)
     est = probe.window("/apc/disturbance_estimate", t_d + 1.9, t_d + 2.1)
@@ -132,12 +153,16 @@ def test_lateral_disturbance_is_estimated(stack, probe, trained_bundle):
     assert err < 10.0
 
 
-@pytest.mark.xfail(strict=False, reason=(
-    "known shortfall of the shipped policies/apc32 (see policies/README.md): in the seeded batched-env "
-    "evaluation it identifies 90 % of thruster failures within 1 s (goal: 90 %), but this scripted one is "
-    "near its limit: swimming at 0.5 m/s forward the FR thruster gives little thrust, so losing it barely "
-    "changes the motion, and such failures are caught about half of the time (EVALUATION.md, by thrust "
-    "band); the assertion stays as the issue states it"))
+@pytest.mark.xfail(
+    strict=False,
+    reason=(
+        "known shortfall of the shipped policies/apc32 (see docs/findings.md): in the seeded batched-env "
+        "evaluation it identifies 90 % of thruster failures within 1 s (goal: 90 %), but this scripted one is "
+        "near its limit: swimming at 0.5 m/s forward the FR thruster gives little thrust, so losing it barely "
+        "changes the motion, and such failures are caught about half of the time (EVALUATION.md, by thrust "
+        "band); the assertion stays as the issue states it"
+    ),
+)
 def test_thruster_failure_is_detected(stack, probe, trained_bundle):
     t0, _ = _start(stack, probe, trained_bundle, vx=0.5)
     probe.wait_sim_time(t0 + 2.0, timeout=180)
@@ -152,8 +177,10 @@ def test_thruster_failure_is_detected(stack, probe, trained_bundle):
     assert before and est
     healthy = np.array([list(m.thruster_health) for m in before]).mean(axis=0)
     health = np.array([list(m.thruster_health) for m in est]).mean(axis=0)
-    print(f"health estimate before the {spec.LEG_NAMES[index]} failure {healthy.round(3).tolist()}, "
-          f"1 s after {health.round(3).tolist()}")
+    print(
+        f"health estimate before the {spec.LEG_NAMES[index]} failure {healthy.round(3).tolist()}, "
+        f"1 s after {health.round(3).tolist()}"
+    )
     assert healthy[index] > 0.5, "the healthy thruster was not estimated healthy before the fault"
     assert health[index] < 0.5
 
@@ -169,19 +196,30 @@ def test_tracking_recovers_after_controller_restart(stack, probe, trained_bundle
     def thrust_zero():
         m = probe.latest("/thrust_feedback")
         return stamp_s(m) > t_kill and max(abs(x) for x in m.thrusts_n) < 0.05
+
     wait_for(thrust_zero, timeout=60, what="thrust feedback to decay to zero")
     diagnostics_before = probe.count("/diagnostics")
     stack.apc(trained_bundle, **APC_PARAMS)
-    t_first = wait_for(lambda: next((stamp_s(c) for c in probe.messages("/apc/actuator_cmd")
-                                     if stamp_s(c) > t_kill + 0.2), None), timeout=120,
-                       what="commands from the restarted controller")
+    t_first = wait_for(
+        lambda: next((stamp_s(c) for c in probe.messages("/apc/actuator_cmd") if stamp_s(c) > t_kill + 0.2), None),
+        timeout=120,
+        what="commands from the restarted controller",
+    )
     # ... and from when it follows the probe's /cmd_vel (its discovery of the probe can lag).
-    wait_for(lambda: any(kv.key == "cmd_vel_timed_out" and kv.value == "false"
-                         for m in probe.messages("/diagnostics")[diagnostics_before:] for kv in m.status[0].values),
-             timeout=60, what="the restarted apc_node following /cmd_vel (its /diagnostics)")
+    wait_for(
+        lambda: any(
+            kv.key == "cmd_vel_timed_out" and kv.value == "false"
+            for m in probe.messages("/diagnostics")[diagnostics_before:]
+            for kv in m.status[0].values
+        ),
+        timeout=60,
+        what="the restarted apc_node following /cmd_vel (its /diagnostics)",
+    )
     t_restart = max(t_first, probe.sim_time())
     probe.wait_sim_time(t_restart + 3.6, timeout=180)
     v = _mean_vx(probe, t_restart + 3.0, t_restart + 3.5)
     print(f"body velocity 3 s after the restart: {v.round(3).tolist()}")
-    assert abs(v[0] - 0.5) < 0.1, (f"vx {v[0]:.3f} m/s 3 s after the restart (sim {t_restart:.2f} s: first "
-                                   f"command {t_first:.2f} s), commanded 0.5 ({_loop_events(probe, sim)})")
+    assert abs(v[0] - 0.5) < 0.1, (
+        f"vx {v[0]:.3f} m/s 3 s after the restart (sim {t_restart:.2f} s: first "
+        f"command {t_first:.2f} s), commanded 0.5 ({_loop_events(probe, sim)})"
+    )

@@ -8,6 +8,7 @@ the runs are expected to be identical (observed: bit-identical, noise on or off)
 asynchronous input, the /cmd_vel switch, can reach the controller a tick or two late; the nodes' run
 is compared with the direct run of the same delay (the closest of 0, 1, 2 ticks), within 5 %.
 """
+
 from __future__ import annotations
 
 from ._util import require_sourced_env, wait_for
@@ -45,6 +46,7 @@ def test_lockstep_nodes_match_the_direct_env(stack, probe, bundle_path):
                 probe.cmd_vel_pub.publish(msg)
                 last, last_wall = now, wall
             stop.wait(0.001)
+
     switcher = threading.Thread(target=follow_schedule, daemon=True)
     switcher.start()
     try:
@@ -53,8 +55,11 @@ def test_lockstep_nodes_match_the_direct_env(stack, probe, bundle_path):
         stack.apc(bundle_path, cmd_vel_timeout_s=5.0)
         # The controller first, receiving /cmd_vel, then the simulator: the first tick already sees
         # the command (the lockstep sim holds tick 0 until the controller answers it).
-        wait_for(lambda: probe.cmd_vel_pub.get_subscription_count() > 0, timeout=60,
-                 what="apc_node subscribed to the probe's /cmd_vel")
+        wait_for(
+            lambda: probe.cmd_vel_pub.get_subscription_count() > 0,
+            timeout=60,
+            what="apc_node subscribed to the probe's /cmd_vel",
+        )
         time.sleep(0.5)
         # ... and tick 0 is held until both /odom readers (apc_node, the probe) are matched, however
         # slow DDS discovery is.
@@ -73,7 +78,7 @@ def test_lockstep_nodes_match_the_direct_env(stack, probe, bundle_path):
             by_tick[k] = (v.x, v.y, v.z)
     ticks = np.array(sorted(by_tick))
     # The probe's subscription can match the simulator a second or two after the lockstep has started
-    # (DDS discovery on a loaded machine: ticks 0-84 were missed once); compare from its first tick on,
+    # (DDS discovery on a loaded machine can miss the first ~85 ticks); compare from its first tick on,
     # which must come well before the command switch at 4 s.
     switch_tick = int(round(SCHEDULE[1][0] / TICK))
     assert ticks.size and ticks[0] < 0.75 * switch_tick, f"the probe's first tick is {ticks[:1]}"
@@ -82,15 +87,25 @@ def test_lockstep_nodes_match_the_direct_env(stack, probe, bundle_path):
 
     # The one asynchronous input, the /cmd_vel switch, may reach the controller 0, 1 or 2 ticks late;
     # compare with the direct run of the delay the nodes' run actually had (the closest trace).
-    runs = [direct_rollout(bundle_path, [SCHEDULE[0], (SCHEDULE[1][0] + delay * TICK, SCHEDULE[1][1])],
-                           SECONDS, seed=SEED, noise_enabled=NOISE) for delay in (0, 1, 2)]
+    runs = [
+        direct_rollout(
+            bundle_path,
+            [SCHEDULE[0], (SCHEDULE[1][0] + delay * TICK, SCHEDULE[1][1])],
+            SECONDS,
+            seed=SEED,
+            noise_enabled=NOISE,
+        )
+        for delay in (0, 1, 2)
+    ]
     commands = runs[0]["commands"][ticks]  # the schedule as intended (on time)
     delay = int(np.argmin([np.abs(ros_vel - run["lin_vel"][ticks]).max() for run in runs]))
     direct_vel = runs[delay]["lin_vel"][ticks]
     e_ros, e_direct = tracking_error(ros_vel, commands), tracking_error(direct_vel, commands)
     dev = np.abs(ros_vel - direct_vel).max(axis=1)
-    print(f"switch {delay} tick(s) late; tracking error: nodes {e_ros:.4f} m/s, direct {e_direct:.4f} m/s "
-          f"({100 * abs(e_ros - e_direct) / e_direct:.2f} %); max |v_nodes - v_direct| {dev.max():.2e} m/s, "
-          f"first tick differing by > 1e-6: {int(ticks[np.argmax(dev > 1e-6)]) if (dev > 1e-6).any() else None}")
+    print(
+        f"switch {delay} tick(s) late; tracking error: nodes {e_ros:.4f} m/s, direct {e_direct:.4f} m/s "
+        f"({100 * abs(e_ros - e_direct) / e_direct:.2f} %); max |v_nodes - v_direct| {dev.max():.2e} m/s, "
+        f"first tick differing by > 1e-6: {int(ticks[np.argmax(dev > 1e-6)]) if (dev > 1e-6).any() else None}"
+    )
     assert abs(ros_vel[0] - direct_vel[0]).max() < 1e-9, "tick 0 (the seeded initial state) differs"
     assert abs(e_ros - e_direct) <= 0.05 * e_direct

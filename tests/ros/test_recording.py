@@ -4,6 +4,7 @@ Three real processes over Fast DDS (sim_node in lockstep, apc_node, recorder_nod
 with rosbags (apc_controller.bags) and turned into the ROS report, cropped at a start time as
 scripts/run_mission.py does after its reset.
 """
+
 from __future__ import annotations
 
 import json
@@ -13,14 +14,21 @@ import time
 import numpy as np
 import pytest
 
-from apc_sim import robot_spec as spec
+from apc_common import robot_spec as spec
 
 from ._util import require_sourced_env
 
 require_sourced_env()
 
-TOPICS = ("/odom", "/joint_states", "/imu", "/thrust_feedback", "/sim/ground_truth", "/apc/actuator_cmd",
-          "/apc/disturbance_estimate")
+TOPICS = (
+    "/odom",
+    "/joint_states",
+    "/imu",
+    "/thrust_feedback",
+    "/sim/ground_truth",
+    "/apc/actuator_cmd",
+    "/apc/disturbance_estimate",
+)
 
 
 def test_recorder_bag_holds_the_stack_and_the_report_reads_it(stack, bundle_path, tmp_path):

@@ -1,5 +1,6 @@
 """sim_node + apc_node over Fast DDS: message exchange, lockstep and realtime timing, services,
 bad inputs and the watchdog (any APC bundle: the trained one if present, else a smoke one)."""
+
 from __future__ import annotations
 
 from ._util import require_sourced_env, wait_for
@@ -11,13 +12,12 @@ import time
 
 import numpy as np
 import pytest
-
-from apc_msgs.msg import ActuatorCommand
-from apc_msgs.srv import InjectFault, SetDisturbance
 from geometry_msgs.msg import Twist, Vector3
 from std_srvs.srv import Trigger
 
-from apc_sim import robot_spec as spec
+from apc_common import robot_spec as spec
+from apc_msgs.msg import ActuatorCommand
+from apc_msgs.srv import InjectFault, SetDisturbance
 
 from ._probe import stamp_s
 
@@ -29,8 +29,17 @@ def _running(probe, after_s=1.0, timeout=120.0):
     return probe.wait_sim_time(after_s, timeout=timeout)
 
 
-@pytest.mark.probe_topics("/clock", "/joint_states", "/imu", "/odom", "/thrust_feedback", "/sim/ground_truth",
-                          "/apc/actuator_cmd", "/apc/disturbance_estimate", "/diagnostics")
+@pytest.mark.probe_topics(
+    "/clock",
+    "/joint_states",
+    "/imu",
+    "/odom",
+    "/thrust_feedback",
+    "/sim/ground_truth",
+    "/apc/actuator_cmd",
+    "/apc/disturbance_estimate",
+    "/diagnostics",
+)
 def test_nodes_exchange_messages_and_lockstep_advances_clock(stack, probe, bundle_path):
     sim = stack.sim()
     # Alone, a lockstep sim holds tick 0 (republished) until the first command.
@@ -57,7 +66,7 @@ def test_nodes_exchange_messages_and_lockstep_advances_clock(stack, probe, bundl
     imu = probe.latest("/imu")
     assert imu.header.frame_id == spec.IMU_FRAME
     q = imu.orientation
-    assert math.isclose(q.w ** 2 + q.x ** 2 + q.y ** 2 + q.z ** 2, 1.0, rel_tol=1e-6)
+    assert math.isclose(q.w**2 + q.x**2 + q.y**2 + q.z**2, 1.0, rel_tol=1e-6)
     assert imu.angular_velocity_covariance[0] > 0
     odom = probe.latest("/odom")
     assert (odom.header.frame_id, odom.child_frame_id) == (spec.ODOM_FRAME, spec.BASE_FRAME)
@@ -84,6 +93,7 @@ def test_nodes_exchange_messages_and_lockstep_advances_clock(stack, probe, bundl
         m = probe.latest("/diagnostics")
         values = {kv.key: kv.value for kv in m.status[0].values} if m else {}
         return values if int(values.get("steps_in_window", 0)) > 0 else None
+
     values = wait_for(diagnostics, timeout=30, what="/diagnostics of a window with control steps")
     assert 0 < float(values["compute_p50_ms"]) <= float(values["compute_p99_ms"])
     assert int(values["missed_ticks_total"]) == 0 and int(values["stale_events_total"]) == 0
@@ -123,8 +133,12 @@ def test_services(stack, probe):
 
     def truth_shows():
         m = probe.latest("/sim/ground_truth")
-        return (m is not None and list(m.thruster_health) == [1.0, 1.0, 0.25, 1.0]
-                and (m.disturbance_force_n.x, m.disturbance_force_n.y, m.disturbance_force_n.z) == (10.0, -20.0, 5.0))
+        return (
+            m is not None
+            and list(m.thruster_health) == [1.0, 1.0, 0.25, 1.0]
+            and (m.disturbance_force_n.x, m.disturbance_force_n.y, m.disturbance_force_n.z) == (10.0, -20.0, 5.0)
+        )
+
     wait_for(truth_shows, timeout=10, what="ground truth with the fault and the force")
     m = probe.latest("/sim/ground_truth")
     body = np.array([m.disturbance_force_body_n.x, m.disturbance_force_body_n.y, m.disturbance_force_body_n.z])
@@ -137,8 +151,12 @@ def test_services(stack, probe):
 
     def reset_shows():
         m = probe.latest("/sim/ground_truth")
-        return (m is not None and list(m.thruster_health) == [1.0] * 4
-                and (m.disturbance_force_n.x, m.disturbance_force_n.y, m.disturbance_force_n.z) == (0.0, 0.0, 0.0))
+        return (
+            m is not None
+            and list(m.thruster_health) == [1.0] * 4
+            and (m.disturbance_force_n.x, m.disturbance_force_n.y, m.disturbance_force_n.z) == (0.0, 0.0, 0.0)
+        )
+
     wait_for(reset_shows, timeout=10, what="ground truth after the reset")
 
 
@@ -149,8 +167,9 @@ def test_bad_inputs_are_ignored(stack, probe, bundle_path):
     nan_twist = Twist()
     nan_twist.linear.x = float("nan")
     wrong = ActuatorCommand(joint_position_targets_rad=[0.0] * 11, thrusts_n=[0.0] * 5)
-    inf = ActuatorCommand(joint_position_targets_rad=list(spec.NOMINAL_JOINT_POS_RAD),
-                          thrusts_n=[0.0, float("inf"), 0.0, 0.0])
+    inf = ActuatorCommand(
+        joint_position_targets_rad=list(spec.NOMINAL_JOINT_POS_RAD), thrusts_n=[0.0, float("inf"), 0.0, 0.0]
+    )
     # One kind after the other: the rejection warning is throttled to one a second.
     for msg, pub in ((wrong, probe.actuator_pub), (inf, probe.actuator_pub), (nan_twist, probe.cmd_vel_pub)):
         for _ in range(30):
@@ -181,6 +200,7 @@ def test_watchdog_zeroes_thrust_when_controller_dies_and_control_resumes(stack, 
     def thrust_active():
         m = probe.latest("/thrust_feedback")
         return m is not None and max(abs(x) for x in m.thrusts_n) > 0.5
+
     wait_for(thrust_active, timeout=60, what="the controller's thrust")
 
     apc.kill()  # SIGKILL: no goodbye
@@ -190,6 +210,7 @@ def test_watchdog_zeroes_thrust_when_controller_dies_and_control_resumes(stack, 
     def thrust_zero():
         m = probe.latest("/thrust_feedback")
         return stamp_s(m) > t_kill and max(abs(x) for x in m.thrusts_n) < 0.05
+
     wait_for(thrust_zero, timeout=60, what="thrust feedback to decay to zero")
     # The lockstep sim did not deadlock: it keeps advancing (one tick per lockstep_timeout_s).
     t = probe.sim_time()

@@ -1,5 +1,6 @@
 """apc_node on its own terms: refuses bad policy bundles (non-zero exit, clear message), runs the PPO
 baseline (no estimate), holds the robot safe on stale sensors."""
+
 from __future__ import annotations
 
 from ._util import require_sourced_env, wait_for
@@ -54,18 +55,20 @@ def test_stale_sensors_give_safe_output(stack, probe, bundle_path):
     """No simulator: the test publishes /joint_states, /imu, /odom (wall-clock stamps) but no
     /thrust_feedback, then adds it: apc_node holds the robot safe, then controls."""
     import threading
-    import time
 
-    from apc_msgs.msg import ThrustFeedback
     from nav_msgs.msg import Odometry
     from sensor_msgs.msg import Imu, JointState
 
-    from apc_sim import robot_spec as spec
+    from apc_common import robot_spec as spec
+    from apc_msgs.msg import ThrustFeedback
 
     node = probe.node
-    pubs = {"js": node.create_publisher(JointState, "/joint_states", 10),
-            "imu": node.create_publisher(Imu, "/imu", 10), "odom": node.create_publisher(Odometry, "/odom", 10),
-            "thrust": node.create_publisher(ThrustFeedback, "/thrust_feedback", 10)}
+    pubs = {
+        "js": node.create_publisher(JointState, "/joint_states", 10),
+        "imu": node.create_publisher(Imu, "/imu", 10),
+        "odom": node.create_publisher(Odometry, "/odom", 10),
+        "thrust": node.create_publisher(ThrustFeedback, "/thrust_feedback", 10),
+    }
     with_thrust = threading.Event()
     stop = threading.Event()
 
@@ -76,8 +79,9 @@ def test_stale_sensors_give_safe_output(stack, probe, bundle_path):
             imu.header.stamp, imu.orientation.w = stamp, 1.0
             odom = Odometry()
             odom.header.stamp, odom.pose.pose.orientation.w = stamp, 1.0
-            js = JointState(name=list(spec.JOINT_NAMES), position=spec.NOMINAL_JOINT_POS_RAD.tolist(),
-                            velocity=[0.0] * 12)
+            js = JointState(
+                name=list(spec.JOINT_NAMES), position=spec.NOMINAL_JOINT_POS_RAD.tolist(), velocity=[0.0] * 12
+            )
             js.header.stamp = stamp
             pubs["imu"].publish(imu)
             pubs["odom"].publish(odom)
@@ -87,6 +91,7 @@ def test_stale_sensors_give_safe_output(stack, probe, bundle_path):
                 pubs["thrust"].publish(thrust)
             pubs["js"].publish(js)
             stop.wait(0.02)
+
     publisher = threading.Thread(target=publish_sensors, daemon=True)
     publisher.start()
     try:

@@ -1,4 +1,5 @@
 """Helpers shared by the simulation tests (states are edited in ``env.state`` after reset)."""
+
 from __future__ import annotations
 
 import math
@@ -6,7 +7,8 @@ import math
 import mujoco
 import numpy as np
 
-from apc_sim import batched_env, robot_spec as spec
+from apc_common import robot_spec as spec
+from apc_sim import batched_env
 from apc_sim.env_config import EnvConfig
 from apc_sim.world_processes import Scenario
 
@@ -22,8 +24,14 @@ def quiet_cfg(**overrides) -> EnvConfig:
     return cfg
 
 
-def new_env(num_envs: int = 1, cfg: EnvConfig | None = None, seed: int = 0, scenario=_NO_SCENARIO,
-            level: bool = True, nthread: int | None = None) -> batched_env.BatchedAmphibiousEnv:
+def new_env(
+    num_envs: int = 1,
+    cfg: EnvConfig | None = None,
+    seed: int = 0,
+    scenario=_NO_SCENARIO,
+    level: bool = True,
+    nthread: int | None = None,
+) -> batched_env.BatchedAmphibiousEnv:
     """A batched env; by default quiet and with a Scenario() (no random processes), trunks at yaw 0."""
     cfg = quiet_cfg() if cfg is None else cfg
     scenario = Scenario() if scenario is _NO_SCENARIO else scenario

@@ -1,14 +1,6 @@
-"""Makes ``apc_sim`` importable without the colcon workspace and closes the envs the tests create."""
-import sys
-from pathlib import Path
+"""Closes the envs the tests create (``scripts/env.sh`` puts the packages' sources on the path)."""
 
 import pytest
-
-try:
-    import apc_sim  # noqa: F401
-except ImportError:
-    sys.path.insert(0, str(Path(__file__).resolve().parents[2] / "ros_ws" / "src" / "apc_sim"))
-    import apc_sim  # noqa: F401
 
 
 @pytest.fixture

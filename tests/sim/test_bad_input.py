@@ -1,9 +1,10 @@
 """Invalid configuration and input raise ValueError naming the problem; non-finite actions never
 reach MuJoCo."""
+
 import numpy as np
 import pytest
 
-from apc_sim import robot_spec as spec
+from apc_common import robot_spec as spec
 from apc_sim.batched_env import BatchedAmphibiousEnv
 from apc_sim.thrusters import ThrusterBank
 from apc_sim.water import WaterConfig
@@ -12,22 +13,25 @@ from apc_sim.world_processes import Scenario
 from ._simutil import new_env, quiet_cfg
 
 
-@pytest.mark.parametrize("overrides, match", [
-    ({"water": WaterConfig(density_kg_m3=-1.0)}, "density"),
-    ({"water": WaterConfig(density_kg_m3=float("nan"))}, "density"),
-    ({"water": WaterConfig(viscosity_pa_s=-1e-3)}, "viscosity"),
-    ({"water": WaterConfig(buoyancy_ratio=-0.5)}, "buoyancy"),
-    ({"water": WaterConfig(current_mps=(0.0, float("inf"), 0.0))}, "current"),
-    ({"water": WaterConfig(current_mps=(0.0, 0.0))}, "current"),
-    ({"episode_length_s": 0.0}, "episode_length_s"),
-    ({"world_period_s": -4.0}, "world_period_s"),
-    ({"disturbance_max_n": -1.0}, "disturbance_max_n"),
-    ({"disturbance_application": "edge"}, "disturbance_application"),
-    ({"fault_probability": 1.5}, "fault_probability"),
-    ({"failed_health": -0.1}, "failed_health"),
-    ({"termination_angle_rad": 0.0}, "termination_angle_rad"),
-    ({"thruster_time_constant_s": -0.05}, "thruster_time_constant_s"),
-])
+@pytest.mark.parametrize(
+    "overrides, match",
+    [
+        ({"water": WaterConfig(density_kg_m3=-1.0)}, "density"),
+        ({"water": WaterConfig(density_kg_m3=float("nan"))}, "density"),
+        ({"water": WaterConfig(viscosity_pa_s=-1e-3)}, "viscosity"),
+        ({"water": WaterConfig(buoyancy_ratio=-0.5)}, "buoyancy"),
+        ({"water": WaterConfig(current_mps=(0.0, float("inf"), 0.0))}, "current"),
+        ({"water": WaterConfig(current_mps=(0.0, 0.0))}, "current"),
+        ({"episode_length_s": 0.0}, "episode_length_s"),
+        ({"world_period_s": -4.0}, "world_period_s"),
+        ({"disturbance_max_n": -1.0}, "disturbance_max_n"),
+        ({"disturbance_application": "edge"}, "disturbance_application"),
+        ({"fault_probability": 1.5}, "fault_probability"),
+        ({"failed_health": -0.1}, "failed_health"),
+        ({"termination_angle_rad": 0.0}, "termination_angle_rad"),
+        ({"thruster_time_constant_s": -0.05}, "thruster_time_constant_s"),
+    ],
+)
 def test_invalid_config_raises(overrides, match):
     with pytest.raises(ValueError, match=match):
         BatchedAmphibiousEnv(1, quiet_cfg(**overrides))
@@ -60,17 +64,20 @@ def test_thruster_health_out_of_range_raises():
         ThrusterBank(2, time_constant_s=-1.0)
 
 
-@pytest.mark.parametrize("scenario, match", [
-    (Scenario(faults=[(1.0, 4, 0.0)]), "thruster index"),
-    (Scenario(faults=[(1.0, -1, 0.0)]), "thruster index"),
-    (Scenario(faults=[(1.0, 1.5, 0.0)]), "thruster index"),
-    (Scenario(faults=[(1.0, 0, 2.0)]), "health"),
-    (Scenario(faults=[(float("nan"), 0, 0.0)]), "time"),
-    (Scenario(disturbances=[(1.0, (10.0, 0.0))]), "disturbance"),
-    (Scenario(disturbances=[(1.0, (10.0, float("nan"), 0.0))]), "disturbance"),
-    (Scenario(commands=[(0.0, (0.5, 0.0, 0.0))]), "command"),
-    (Scenario(commands=[(float("inf"), (0.5, 0.0, 0.0, 0.0))]), "command"),
-])
+@pytest.mark.parametrize(
+    "scenario, match",
+    [
+        (Scenario(faults=[(1.0, 4, 0.0)]), "thruster index"),
+        (Scenario(faults=[(1.0, -1, 0.0)]), "thruster index"),
+        (Scenario(faults=[(1.0, 1.5, 0.0)]), "thruster index"),
+        (Scenario(faults=[(1.0, 0, 2.0)]), "health"),
+        (Scenario(faults=[(float("nan"), 0, 0.0)]), "time"),
+        (Scenario(disturbances=[(1.0, (10.0, 0.0))]), "disturbance"),
+        (Scenario(disturbances=[(1.0, (10.0, float("nan"), 0.0))]), "disturbance"),
+        (Scenario(commands=[(0.0, (0.5, 0.0, 0.0))]), "command"),
+        (Scenario(commands=[(float("inf"), (0.5, 0.0, 0.0, 0.0))]), "command"),
+    ],
+)
 def test_bad_scenario_raises(scenario, match):
     with pytest.raises(ValueError, match=match):
         BatchedAmphibiousEnv(1, quiet_cfg(), scenario=scenario)

@@ -1,20 +1,31 @@
 """Batched env: termination, reward eqs. (6)-(10), determinism, observation layout."""
+
 import dataclasses
 import math
 
 import numpy as np
 import pytest
 
-from apc_sim import observation, reward, robot_spec as spec
-from apc_sim.observation import OBS_SLICES
+from apc_common import observation
+from apc_common import robot_spec as spec
+from apc_common.observation import OBS_SLICES
+from apc_sim import reward
 
 from ._simutil import quat_pitch, quat_roll, quiet_cfg, set_quat, zeros_action
 
 
 # --------------------------------------------------------------------------------------------
 def test_termination_at_0_4_rad(make_env):
-    angles = [("roll", 0.41), ("roll", 0.39), ("roll", -0.41), ("pitch", 0.41), ("pitch", 0.39),
-              ("pitch", -0.41), ("pitch", -0.39), ("roll", 0.0)]
+    angles = [
+        ("roll", 0.41),
+        ("roll", 0.39),
+        ("roll", -0.41),
+        ("pitch", 0.41),
+        ("pitch", 0.39),
+        ("pitch", -0.41),
+        ("pitch", -0.39),
+        ("roll", 0.0),
+    ]
     env = make_env(len(angles))
     for i, (kind, angle) in enumerate(angles):
         set_quat(env, i, quat_roll(angle) if kind == "roll" else quat_pitch(angle))
@@ -58,20 +69,27 @@ def test_reward_terms_equal_hand_computed_values():
     assert r_vel == pytest.approx(2.529647, abs=1e-6) and r_pen == pytest.approx(-0.5312)
     total = 2 * r_vel + 2 * r_ang + 0.5 * r_orn + r_pen
     assert total == pytest.approx(6.073634, abs=1e-6)
-    expected = {"r_vel": [r_vel, 3.0], "r_ang": [r_ang, 1.0], "r_orn": [r_orn, 0.0],
-                "r_penalty": [r_pen, 0.0], "r_total": [total, 8.0]}  # env 1: perfect tracking, no effort
+    expected = {
+        "r_vel": [r_vel, 3.0],
+        "r_ang": [r_ang, 1.0],
+        "r_orn": [r_orn, 0.0],
+        "r_penalty": [r_pen, 0.0],
+        "r_total": [total, 8.0],
+    }  # env 1: perfect tracking, no effort
     assert set(terms) == set(expected)
     for name, values in expected.items():
         np.testing.assert_allclose(terms[name], values, rtol=1e-12, atol=1e-12, err_msg=name)
-    np.testing.assert_allclose(reward.normalised_tracking(terms["r_vel"], terms["r_ang"]),
-                               [(r_vel + r_ang) / 4, 1.0], rtol=1e-12)
+    np.testing.assert_allclose(
+        reward.normalised_tracking(terms["r_vel"], terms["r_ang"]), [(r_vel + r_ang) / 4, 1.0], rtol=1e-12
+    )
     # a lighter thrust weight (EnvConfig.thrust_penalty) changes only the thrust part of (9)
     light = reward.reward_terms(v, w, cmd, tau, thrust, dq, thrust_penalty=1e-5)
     assert light["r_penalty"][0] == pytest.approx(-1e-4 * 1200 - 1e-5 * 4100 - 0.01 * 0.12, abs=1e-12)
     assert light["r_vel"][0] == terms["r_vel"][0]
     # the optional precision shaping (not the paper's) adds w * sum exp(-(e / sigma)^2) to r_total only
-    shaped = reward.reward_terms(v, w, cmd, tau, thrust, dq, precision_weight=0.5, precision_sigma_mps=0.2,
-                                 precision_sigma_radps=0.6)
+    shaped = reward.reward_terms(
+        v, w, cmd, tau, thrust, dq, precision_weight=0.5, precision_sigma_mps=0.2, precision_sigma_radps=0.6
+    )
     # env 0: errors vx -0.5, vy -0.2, vz 0 [m/s], yaw rate -0.3 [rad/s]
     r_precision = math.exp(-6.25) + math.exp(-1.0) + 1.0 + math.exp(-0.25)
     np.testing.assert_allclose(shaped["r_precision"], [r_precision, 4.0], rtol=1e-12)
@@ -96,22 +114,24 @@ def test_env_reward_uses_true_state_thrust_and_target_change(make_env):
     np.testing.assert_allclose(terms["r_ang"], np.exp(-2 * (t.base_ang_vel_radps[:, 2] - 0.2) ** 2), rtol=1e-12)
     produced = env._thrust_ctrl[:, -1]
     assert produced[1, 0] > 0 and np.all(produced[0] == 0)
-    penalty = -1e-4 * (t.joint_torque_nm ** 2).sum(-1) - 1e-4 * (produced ** 2).sum(-1) - 0.01 * 12 * 0.1 ** 2
+    penalty = -1e-4 * (t.joint_torque_nm**2).sum(-1) - 1e-4 * (produced**2).sum(-1) - 0.01 * 12 * 0.1**2
     np.testing.assert_allclose(terms["r_penalty"], penalty, rtol=1e-9)
-    np.testing.assert_allclose(r_total, 2 * terms["r_vel"] + 2 * terms["r_ang"] + 0.5 * terms["r_orn"]
-                               + terms["r_penalty"], rtol=1e-12)
+    np.testing.assert_allclose(
+        r_total, 2 * terms["r_vel"] + 2 * terms["r_ang"] + 0.5 * terms["r_orn"] + terms["r_penalty"], rtol=1e-12
+    )
     # the second step with the same targets has no target-change penalty
     _, _, _, _, info = env.step(action)
     t = env.true_readings()
-    penalty = (-1e-4 * (t.joint_torque_nm ** 2).sum(-1) - 1e-4 * (env._thrust_ctrl[:, -1] ** 2).sum(-1))
+    penalty = -1e-4 * (t.joint_torque_nm**2).sum(-1) - 1e-4 * (env._thrust_ctrl[:, -1] ** 2).sum(-1)
     np.testing.assert_allclose(info["reward_terms"]["r_penalty"], penalty, rtol=1e-9)
     # EnvConfig.thrust_penalty reaches the env's reward
     light = make_env(2, quiet_cfg(thrust_penalty=1e-5))
     light.set_commands(np.array([0.5, 0.0, 0.0, 0.2]))
     _, _, _, _, info = light.step(action)
     t = light.true_readings()
-    penalty = (-1e-4 * (t.joint_torque_nm ** 2).sum(-1) - 1e-5 * (light._thrust_ctrl[:, -1] ** 2).sum(-1)
-               - 0.01 * 12 * 0.1 ** 2)
+    penalty = (
+        -1e-4 * (t.joint_torque_nm**2).sum(-1) - 1e-5 * (light._thrust_ctrl[:, -1] ** 2).sum(-1) - 0.01 * 12 * 0.1**2
+    )
     np.testing.assert_allclose(info["reward_terms"]["r_penalty"], penalty, rtol=1e-9)
 
 
@@ -145,8 +165,16 @@ def test_same_seed_same_trajectory_bit_for_bit():
 # --------------------------------------------------------------------------------------------
 def test_observation_layout_is_the_papers():
     names = [name for name, _ in observation.OBS_BLOCKS]
-    assert names == ["base_lin_vel", "base_ang_vel", "projected_gravity", "commands", "prev_actions",
-                     "joint_pos", "joint_vel", "thrust"]
+    assert names == [
+        "base_lin_vel",
+        "base_ang_vel",
+        "projected_gravity",
+        "commands",
+        "prev_actions",
+        "joint_pos",
+        "joint_vel",
+        "thrust",
+    ]
     sizes = [3, 3, 3, 4, 16, 12, 12, 4]
     start = 0
     for name, size in zip(names, sizes):
@@ -195,13 +223,13 @@ def test_env_observation_and_privileged(make_env):
     obs, *_ = env.step(action)
     t = env.true_readings()  # noise is off: the observation is the true state, scaled
     np.testing.assert_allclose(obs[:, OBS_SLICES["base_lin_vel"]], 2.0 * t.base_lin_vel_mps, rtol=1e-6, atol=1e-7)
-    np.testing.assert_allclose(obs[:, OBS_SLICES["projected_gravity"]],
-                               observation.projected_gravity(t.quat_wxyz), atol=1e-7)
+    np.testing.assert_allclose(
+        obs[:, OBS_SLICES["projected_gravity"]], observation.projected_gravity(t.quat_wxyz), atol=1e-7
+    )
     np.testing.assert_allclose(obs[:, OBS_SLICES["commands"]][1], [0.8, -0.2, 0.4, 0.25], rtol=1e-6)
     np.testing.assert_allclose(obs[[0, 2]][:, OBS_SLICES["commands"]], 0.0)
     np.testing.assert_allclose(obs[:, OBS_SLICES["prev_actions"]], action, rtol=1e-6)
-    np.testing.assert_allclose(obs[:, OBS_SLICES["joint_pos"]], t.joint_pos_rad - spec.NOMINAL_JOINT_POS_RAD,
-                               atol=1e-7)
+    np.testing.assert_allclose(obs[:, OBS_SLICES["joint_pos"]], t.joint_pos_rad - spec.NOMINAL_JOINT_POS_RAD, atol=1e-7)
     np.testing.assert_allclose(obs[:, OBS_SLICES["thrust"]], t.thrust_feedback_n / 50.0, rtol=1e-6)
     # privileged force: the held world force seen from each (yawed) trunk, / 50 N
     body = env.privileged[:, :3] * 50.0
@@ -224,8 +252,9 @@ def test_noise_on_perturbs_observation_within_table_bounds(make_env):
     assert np.abs(d_lin).max() <= 0.02 + 1e-6 and np.abs(d_lin).max() > 0.015
     assert np.abs(d_jpos).max() <= 0.1 + 1e-6 and np.abs(d_jpos).max() > 0.09
     assert np.abs(d_jvel).max() <= 1.5 + 1e-4 and np.abs(d_jvel).max() > 1.3
-    np.testing.assert_allclose(obs[:, OBS_SLICES["projected_gravity"]],
-                               observation.projected_gravity(t.quat_wxyz), atol=1e-6)  # not noised
+    np.testing.assert_allclose(
+        obs[:, OBS_SLICES["projected_gravity"]], observation.projected_gravity(t.quat_wxyz), atol=1e-6
+    )  # not noised
 
 
 def test_state_restored_into_another_env_continues_identically(make_env):
@@ -233,8 +262,9 @@ def test_state_restored_into_another_env_continues_identically(make_env):
     an env built with another seed continues bit for bit after set_state (exact training resume)."""
     from apc_sim.env_config import EnvConfig
 
-    cfg = dataclasses.replace(EnvConfig(), fault_probability=0.5, fault_onset="any_step", world_period_s=0.2,
-                              termination_angle_rad=3.0)
+    cfg = dataclasses.replace(
+        EnvConfig(), fault_probability=0.5, fault_onset="any_step", world_period_s=0.2, termination_angle_rad=3.0
+    )
     rng = np.random.default_rng(0)
     actions = rng.uniform(-1, 1, (60, 3, spec.NUM_ACTIONS))
     source = make_env(3, cfg, seed=1, scenario=None, level=False)  # all random processes on

@@ -1,4 +1,5 @@
 """MuJoCo's inertia-box fluid forces are the paper's eqs. (11)-(12) (checked within 1 %)."""
+
 import math
 
 import mujoco
@@ -26,14 +27,20 @@ def _hand_eqs(s, v, w, rho=RHO, mu=MU):
     """Eqs. (11)-(12) written out axis by axis (independent of water.paper_fluid_wrench)."""
     sx, sy, sz = s
     d = (sx + sy + sz) / 3
-    force = np.array([
-        -0.5 * rho * sy * sz * abs(v[0]) * v[0] - 3 * math.pi * mu * d * v[0],
-        -0.5 * rho * sz * sx * abs(v[1]) * v[1] - 3 * math.pi * mu * d * v[1],
-        -0.5 * rho * sx * sy * abs(v[2]) * v[2] - 3 * math.pi * mu * d * v[2]])
-    torque = np.array([
-        -rho * sx * (sy ** 4 + sz ** 4) / 64 * abs(w[0]) * w[0] - math.pi * mu * d ** 3 * w[0],
-        -rho * sy * (sz ** 4 + sx ** 4) / 64 * abs(w[1]) * w[1] - math.pi * mu * d ** 3 * w[1],
-        -rho * sz * (sx ** 4 + sy ** 4) / 64 * abs(w[2]) * w[2] - math.pi * mu * d ** 3 * w[2]])
+    force = np.array(
+        [
+            -0.5 * rho * sy * sz * abs(v[0]) * v[0] - 3 * math.pi * mu * d * v[0],
+            -0.5 * rho * sz * sx * abs(v[1]) * v[1] - 3 * math.pi * mu * d * v[1],
+            -0.5 * rho * sx * sy * abs(v[2]) * v[2] - 3 * math.pi * mu * d * v[2],
+        ]
+    )
+    torque = np.array(
+        [
+            -rho * sx * (sy**4 + sz**4) / 64 * abs(w[0]) * w[0] - math.pi * mu * d**3 * w[0],
+            -rho * sy * (sz**4 + sx**4) / 64 * abs(w[1]) * w[1] - math.pi * mu * d**3 * w[1],
+            -rho * sz * (sx**4 + sy**4) / 64 * abs(w[2]) * w[2] - math.pi * mu * d**3 * w[2],
+        ]
+    )
     return force, torque
 
 
@@ -43,12 +50,15 @@ def _rotation(quat):
     return mat.reshape(3, 3)
 
 
-@pytest.mark.parametrize("v_body, w_body", [
-    ((1.0, 0.0, 0.0), (0.0, 0.0, 0.0)),
-    ((0.3, -0.7, 0.2), (0.0, 0.0, 0.0)),
-    ((0.0, 0.0, 0.0), (1.5, -0.4, 0.8)),
-    ((-0.6, 0.25, -1.1), (-0.9, 2.0, 0.3)),
-])
+@pytest.mark.parametrize(
+    "v_body, w_body",
+    [
+        ((1.0, 0.0, 0.0), (0.0, 0.0, 0.0)),
+        ((0.3, -0.7, 0.2), (0.0, 0.0, 0.0)),
+        ((0.0, 0.0, 0.0), (1.5, -0.4, 0.8)),
+        ((-0.6, 0.25, -1.1), (-0.9, 2.0, 0.3)),
+    ],
+)
 def test_box_drag_matches_eqs_11_12(v_body, w_body):
     """A free box moving at a known body-frame velocity: qfrc_fluid = eqs. (11)-(12) within 1 %."""
     model = _box_model()
@@ -118,8 +128,9 @@ def test_whole_robot_fluid_force_is_sum_of_per_body_eqs():
         vel = np.zeros(6)  # (angular, linear) at the body's COM, in its inertia frame
         mujoco.mj_objectVelocity(model, data, mujoco.mjtObj.mjOBJ_BODY, body, vel, 1)
         rot = data.ximat[body].reshape(3, 3)
-        force, torque = water.paper_fluid_wrench(water.equivalent_box_sizes(model, body),
-                                                 vel[3:] - rot.T @ model.opt.wind, vel[:3], RHO, MU)
+        force, torque = water.paper_fluid_wrench(
+            water.equivalent_box_sizes(model, body), vel[3:] - rot.T @ model.opt.wind, vel[:3], RHO, MU
+        )
         mujoco.mj_applyFT(model, data, rot @ force, rot @ torque, data.xipos[body], body, expected)
     assert np.abs(data.qfrc_fluid).max() > 10.0  # the check is not vacuous
     assert np.abs(data.qfrc_fluid - expected).max() <= 0.01 * np.abs(expected).max()

@@ -1,10 +1,12 @@
 """Buoyancy: at rest the robot stays put; tilted 30 degrees it rights itself (no thrust, no noise)."""
+
 import math
 
 import numpy as np
 import pytest
 
-from apc_sim import observation, robot_spec as spec
+from apc_common import observation
+from apc_common import robot_spec as spec
 
 from ._simutil import quat_pitch, quat_roll, quiet_cfg, set_quat, zeros_action
 
@@ -51,7 +53,7 @@ def test_at_rest_drift_under_5cm_in_10s(tilt_runs):
 
 
 def _window(series, t0, t1):
-    return series[int(t0 * STEPS_PER_S):int(t1 * STEPS_PER_S)]
+    return series[int(t0 * STEPS_PER_S) : int(t1 * STEPS_PER_S)]
 
 
 def test_rights_itself_from_30deg_roll(tilt_runs):

@@ -1,12 +1,14 @@
 """Thrusters: rotor lag, thrust direction following the hip joints, terminal speed, failures."""
+
 import math
 
 import mujoco
 import numpy as np
 import pytest
 
-from apc_sim import model_builder, robot_spec as spec
-from apc_sim.observation import OBS_SLICES
+from apc_common import robot_spec as spec
+from apc_common.observation import OBS_SLICES
+from apc_sim import model_builder
 from apc_sim.thrusters import ThrusterBank
 from apc_sim.world_processes import Scenario
 
@@ -74,9 +76,11 @@ def test_nominal_thrust_axes_follow_the_cant_and_pitch():
     for k, leg in enumerate(spec.LEG_NAMES):
         side = 1.0 if leg in ("FL", "RL") else -1.0
         pitch = spec.THRUSTER_PITCH_SIGNS[k] * spec.THRUSTER_PITCH_DOWN_RAD
-        np.testing.assert_allclose(thruster_axis_world(model, data, k),
-                                   (math.cos(cant) * math.cos(pitch), side * math.sin(cant),
-                                    -math.cos(cant) * math.sin(pitch)), atol=1e-6)
+        np.testing.assert_allclose(
+            thruster_axis_world(model, data, k),
+            (math.cos(cant) * math.cos(pitch), side * math.sin(cant), -math.cos(cant) * math.sin(pitch)),
+            atol=1e-6,
+        )
 
 
 @pytest.mark.parametrize("hip, thigh", [(0.0, 0.0), (0.3, 0.0), (0.0, 0.8), (0.3, 0.8), (-0.3, 0.8)])
@@ -153,8 +157,10 @@ def test_full_forward_thrust_reaches_terminal_speed_where_drag_equals_thrust(mak
     assert accel < 0.01 * np.linalg.norm(terminal), f"still accelerating: {accel:.4f} m/s^2"
 
     data = mjdata(env, 0)
-    thrust_world = sum(data.ctrl[model_builder.THRUSTER_ACTUATOR_SLICE][k] * thruster_axis_world(env.model, data, k)
-                       for k in range(spec.NUM_THRUSTERS))
+    thrust_world = sum(
+        data.ctrl[model_builder.THRUSTER_ACTUATOR_SLICE][k] * thruster_axis_world(env.model, data, k)
+        for k in range(spec.NUM_THRUSTERS)
+    )
     np.testing.assert_allclose(data.ctrl[model_builder.THRUSTER_ACTUATOR_SLICE], 50.0, rtol=1e-3)  # spun up
     # any outward cants cancel sideways: net thrust = 4 x 50 N x cos(cant), along the trunk's x
     assert np.linalg.norm(thrust_world) == pytest.approx(200.0 * math.cos(spec.THRUSTER_CANT_OUTWARD_RAD), rel=0.02)
@@ -170,7 +176,7 @@ def test_full_forward_thrust_reaches_terminal_speed_where_drag_equals_thrust(mak
 def test_sideways_swimming_is_reachable_with_flexion_and_abduction_together(make_env):
     """Full thrust with every hip flexed -0.5 rad and abducted -/+0.5 rad swims sideways at > 0.4 m/s
     (about 0.5 measured): lateral speed is physically there, though with parallel thrust axes it
-    needs both joints at once (policies/README.md: the trained policies do not find it)."""
+    needs both joints at once (the trained policies do not find it: docs/findings.md)."""
     env = make_env(2, quiet_cfg(termination_angle_rad=3.0))
     action = np.zeros((2, spec.NUM_ACTIONS))
     action[:, :4] = 1.0

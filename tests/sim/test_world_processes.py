@@ -1,10 +1,11 @@
 """Disturbances and thruster faults happen when and as often as configured (Sec. IV-B)."""
+
 import math
 
 import numpy as np
 import pytest
 
-from apc_sim import robot_spec as spec
+from apc_common import robot_spec as spec
 
 from ._simutil import quiet_cfg, zeros_action
 
@@ -112,8 +113,9 @@ def per_step_world():
     from ._simutil import new_env
 
     def run(fault_probability, steps, seed, application="random_point"):
-        cfg = quiet_cfg(world_period_s=spec.POLICY_DT_S, fault_probability=fault_probability,
-                        disturbance_application=application)
+        cfg = quiet_cfg(
+            world_period_s=spec.POLICY_DT_S, fault_probability=fault_probability, disturbance_application=application
+        )
         assert cfg.world_period_steps == 1
         env = new_env(256, cfg, seed=seed, scenario=None)
         try:
@@ -151,7 +153,7 @@ def test_disturbance_is_uniform_per_axis(per_step_world):
     for axis in range(3):
         f = forces[:, axis]
         assert abs(f.mean()) < 4 * sd_mean
-        assert f.var() == pytest.approx(F_MAX ** 2 / 3, rel=0.06)
+        assert f.var() == pytest.approx(F_MAX**2 / 3, rel=0.06)
         assert _ks_uniform(f, -F_MAX, F_MAX) < 1.95 / math.sqrt(n)  # alpha = 0.001
     # the axes are drawn independently
     assert abs(np.corrcoef(forces.T)[np.triu_indices(3, 1)]).max() < 0.06
@@ -217,11 +219,13 @@ def test_recovering_faults_come_back_at_the_configured_rate(make_env):
     """fault_recovery_probability q: a failed thruster returns to health 1 with hazard q / 200 per step
     ("any_step"); with the default q = 0 no failed thruster ever comes back within the episode."""
     p, q = 0.5, 0.5
-    cfg = quiet_cfg(fault_probability=p, fault_recovery_probability=q, fault_onset="any_step",
-                    termination_angle_rad=3.0)
+    cfg = quiet_cfg(
+        fault_probability=p, fault_recovery_probability=q, fault_onset="any_step", termination_angle_rad=3.0
+    )
     env = make_env(64, cfg, seed=11, scenario=None)
-    permanent = make_env(64, quiet_cfg(fault_probability=p, fault_onset="any_step", termination_angle_rad=3.0),
-                         seed=11, scenario=None)
+    permanent = make_env(
+        64, quiet_cfg(fault_probability=p, fault_onset="any_step", termination_angle_rad=3.0), seed=11, scenario=None
+    )
     health, permanent_health = env.thrusters.health.copy(), permanent.thrusters.health.copy()
     failed_steps = recoveries = permanent_recoveries = 0
     for _ in range(150):
@@ -232,13 +236,16 @@ def test_recovering_faults_come_back_at_the_configured_rate(make_env):
         failed_steps += int(failed_before.sum())
         recoveries += int((failed_before & (env.thrusters.health == 1.0)).sum())
         permanent_kept = (permanent.episode_step != 0)[:, None]
-        permanent_recoveries += int((permanent_kept & (permanent_health == 0.0)
-                                     & (permanent.thrusters.health == 1.0)).sum())
+        permanent_recoveries += int(
+            (permanent_kept & (permanent_health == 0.0) & (permanent.thrusters.health == 1.0)).sum()
+        )
         health, permanent_health = env.thrusters.health.copy(), permanent.thrusters.health.copy()
     hazard = q / cfg.world_period_steps
     mean, sd = hazard * failed_steps, math.sqrt(failed_steps * hazard * (1 - hazard))
     assert failed_steps > 1000
-    assert abs(recoveries - mean) < 4 * sd, f"{recoveries} recoveries in {failed_steps} failed steps, expected {mean:.0f}"
+    assert abs(recoveries - mean) < 4 * sd, (
+        f"{recoveries} recoveries in {failed_steps} failed steps, expected {mean:.0f}"
+    )
     assert permanent_recoveries == 0
 
 
@@ -286,8 +293,9 @@ def test_zero_command_mix_replaces_the_configured_fraction_with_hold_station_com
     assert abs(still.mean() - 0.2) < 0.015
     np.testing.assert_array_equal(mixed[~still], uniform[~still])  # the others are the uniform draw
     # after the sideways mix: a command can be drawn sideways and then zeroed, never the reverse
-    both = world.sample_commands(np.random.default_rng(7), EnvConfig(lateral_command_probability=0.3,
-                                                                     zero_command_probability=0.2), count)
+    both = world.sample_commands(
+        np.random.default_rng(7), EnvConfig(lateral_command_probability=0.3, zero_command_probability=0.2), count
+    )
     sideways = (both[:, [0, 2, 3]] == 0.0).all(axis=1) & (both[:, 1] != 0.0)
     assert abs((both == 0.0).all(axis=1).mean() - 0.2) < 0.015
     assert abs(sideways.mean() - 0.3 * 0.8) < 0.015

@@ -10,11 +10,14 @@
   <!-- numpy, torch, rsl-rl-lib, safetensors are pip-managed (requirements.lock / pip install). -->
   <exec_depend>rclpy</exec_depend>
   <exec_depend>apc_msgs</exec_depend>
-  <exec_depend>apc_sim</exec_depend>
+  <exec_depend>apc_common</exec_depend>
+  <!-- Training and evaluation (learning/, evaluation/) also import apc_sim; apc_node does not. -->
+  <test_depend>apc_sim</test_depend>
   <exec_depend>std_msgs</exec_depend>
   <exec_depend>geometry_msgs</exec_depend>
   <exec_depend>sensor_msgs</exec_depend>
   <exec_depend>nav_msgs</exec_depend>
+  <exec_depend>std_srvs</exec_depend>
   <exec_depend>diagnostic_msgs</exec_depend>
 
   <test_depend>python3-pytest</test_depend>

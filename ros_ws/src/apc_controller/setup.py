@@ -1,3 +1,5 @@
+"""Setuptools packaging for the apc_controller ROS 2 (ament_python) package."""
+
 from setuptools import find_packages, setup
 
 package_name = 'apc_controller'

@@ -10,6 +10,7 @@
   <!-- numpy and mujoco are pip-managed (requirements.lock / pip install), not rosdep keys. -->
   <exec_depend>rclpy</exec_depend>
   <exec_depend>apc_msgs</exec_depend>
+  <exec_depend>apc_common</exec_depend>
   <exec_depend>std_msgs</exec_depend>
   <exec_depend>std_srvs</exec_depend>
   <exec_depend>geometry_msgs</exec_depend>

@@ -1,30 +1,19 @@
 """``apc_node``: the learned adaptive propulsion controller (legs + thrusters) on ROS 2.
 
-Inputs (sensor QoS): /joint_states, /imu, /odom (twist in base_link), /thrust_feedback; /cmd_vel
-(geometry_msgs/Twist: linear x, y, z and angular z, base_link). Outputs: /apc/actuator_cmd (12 joint
-targets + 4 thrusts, reliable), /apc/disturbance_estimate (when the bundle has a predictor; force in
-``estimate_frame``), /diagnostics (1 Hz wall clock).
+Message plumbing, parameters, timing and safety around :class:`apc_controller.controller_step.ControllerStep`
+(the ROS-free step: observation, 50-step history, student -> policy -> predictor, actuator commands).
+Topics, services and parameters: docs/ros_interface.md.
 
-The observation is built by :func:`apc_sim.observation.build_observation` (the builder training
-used) from: odom twist linear (body frame), IMU angular velocity and orientation (w, x, y, z), the
-velocity command, this node's previous action clipped to [ACTION_LOW, ACTION_HIGH] (as the env
-clips it), joint positions/velocities reordered by name, and the thrust feedback. Actions map to
-actuator commands with :func:`apc_sim.robot_spec.action_to_commands`.
+Timing (``trigger``): ``joint_states`` (default) runs one step per new /joint_states stamp; with
+``sync_sensors`` it waits until /imu, /odom and /thrust_feedback of that stamp (or later) have arrived,
+so in the simulator's lockstep every step sees one consistent tick. The command is stamped with that
+/joint_states stamp (the lockstep simulator matches on it); a republished tick gets the same command
+again. ``timer``: a ``rate_hz`` timer on the node clock steps on the latest sensors.
 
-Timing (``trigger``): ``joint_states`` (default) runs one policy step per new /joint_states stamp;
-with ``sync_sensors`` it waits until /imu, /odom and /thrust_feedback of that stamp (or later) have
-arrived, so in the simulator's lockstep every step sees one consistent tick. The command is stamped
-with that /joint_states stamp (the lockstep simulator matches on it); a republished tick gets the
-same command again. ``timer``: a ``rate_hz`` timer on the node clock (sim time with use_sim_time)
-steps on the latest sensors.
-
-Safety: /cmd_vel older than ``cmd_vel_timeout_s`` (node clock) -> zero velocity command; non-finite
-/cmd_vel ignored (throttled warning); commands clamped to the trained envelope (Table I ranges);
-sensors older than ``sensor_timeout_s`` -> zero thrust, nominal joints (warning); non-finite policy
-output -> the same safe output. Compute time and deadline misses go to /diagnostics.
-
-A missing or invalid ``policy_path`` bundle (BundleError) stops the node at start with a clear
-message and exit code 1.
+Safety: /cmd_vel older than ``cmd_vel_timeout_s`` -> zero velocity command; non-finite /cmd_vel
+ignored; commands clamped to the trained envelope (robot_spec.COMMAND_LOW/HIGH); sensors older than
+``sensor_timeout_s`` or a non-finite policy output -> zero thrust, nominal joints. A missing or
+invalid bundle stops the node at start with a clear message and exit code 1.
 """
 
 from __future__ import annotations
@@ -36,30 +25,23 @@ from collections import deque
 from pathlib import Path
 
 import numpy as np
-import rclpy
-from rcl_interfaces.msg import SetParametersResult
-from rclpy.clock import Clock, ClockType
-from rclpy.exceptions import ParameterException
-from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
-from rclpy.node import Node
-from rclpy.qos import qos_profile_sensor_data
-from rclpy.signals import SignalHandlerOptions
-
-from apc_msgs.msg import ActuatorCommand, DisturbanceEstimate, ThrustFeedback
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import Twist
 from nav_msgs.msg import Odometry
+from rcl_interfaces.msg import SetParametersResult
+from rclpy.clock import Clock, ClockType
+from rclpy.node import Node
+from rclpy.qos import qos_profile_sensor_data
 from sensor_msgs.msg import Imu, JointState
 from std_srvs.srv import Trigger
 
-from apc_sim import robot_spec as spec
-from apc_sim import ros_conversions as conv
-from apc_sim.node_runtime import (COMMAND_QOS, declare_executor_parameter, descriptor as _descriptor,
-                                  ignore_signals, install_signal_handlers, make_executor, running)
-from apc_sim.env_config import CommandRanges
-from apc_sim.observation import build_observation
+from apc_common import robot_spec as spec
+from apc_common import ros_conversions as conv
+from apc_common.node_runtime import COMMAND_QOS, EXECUTOR_PARAMETER, Parameter, declare_parameters, run_node
+from apc_common.observation import Proprioception
+from apc_msgs.msg import ActuatorCommand, DisturbanceEstimate, ThrustFeedback
 
-COMMAND_LOW, COMMAND_HIGH = (np.array(b, dtype=float) for b in CommandRanges().as_bounds())
+COMMAND_LOW, COMMAND_HIGH = np.array(spec.COMMAND_LOW), np.array(spec.COMMAND_HIGH)
 SENSORS = ("imu", "odom", "thrust")  # besides joint_states
 
 
@@ -76,55 +58,84 @@ def repo_root() -> Path:
 
 
 def default_policy_path() -> str:
+    """``<repo>/policies/apc32``: the shipped APC bundle."""
     return str(repo_root() / "policies" / "apc32")
 
 
+#: Every apc_node parameter (docs/ros_interface.md lists them with these defaults).
+PARAMETERS: tuple[Parameter, ...] = (
+    Parameter(
+        "policy_path",
+        default_policy_path(),
+        "policy bundle directory (manifest.json + weights.safetensors)",
+        read_only=True,
+    ),
+    Parameter(
+        "trigger",
+        "joint_states",
+        "'joint_states': one step per new /joint_states stamp; 'timer': rate_hz on the node clock",
+        read_only=True,
+    ),
+    Parameter(
+        "rate_hz",
+        50.0,
+        "timer trigger rate [Hz] (the policy was trained at 50 Hz)",
+        read_only=True,
+        low=1.0,
+        high=1000.0,
+    ),
+    Parameter("sync_sensors", True, "joint_states trigger: wait for imu/odom/thrust_feedback of the same stamp"),
+    Parameter(
+        "cmd_vel_timeout_s", 0.5, "cmd_vel older than this (node clock) -> zero velocity command", low=0.0, high=3600.0
+    ),
+    Parameter("sensor_timeout_s", 0.1, "sensors older than this -> zero thrust, nominal joints", low=0.0, high=60.0),
+    Parameter(
+        "deadline_s",
+        spec.POLICY_DT_S,
+        "compute time per step above which a deadline miss is counted",
+        low=0.0,
+        high=1.0,
+    ),
+    Parameter("estimate_frame", spec.ODOM_FRAME, "frame of the published disturbance force: 'odom' or 'base_link'"),
+    Parameter("torch_threads", 1, "torch intra-op threads (1 is fastest for a batch of one)", read_only=True),
+    EXECUTOR_PARAMETER,
+)
+
+
 class ApcNode(Node):
+    """The controller node: sensors and /cmd_vel in, /apc/actuator_cmd and the estimates out."""
+
     def __init__(self):
         super().__init__("apc_node")
-        p = self.declare_parameter
-        p("policy_path", default_policy_path(), _descriptor("policy bundle directory (manifest.json + "
-                                                            "weights.safetensors)", read_only=True))
-        p("trigger", "joint_states", _descriptor("'joint_states': one step per new /joint_states stamp; "
-                                                 "'timer': rate_hz on the node clock", read_only=True))
-        p("rate_hz", 50.0, _descriptor("timer trigger rate [Hz] (the policy was trained at 50 Hz)",
-                                       read_only=True, low=1.0, high=1000.0))
-        p("sync_sensors", True, _descriptor("joint_states trigger: wait for imu/odom/thrust_feedback of "
-                                            "the same stamp"))
-        p("cmd_vel_timeout_s", 0.5, _descriptor("cmd_vel older than this -> zero velocity command",
-                                                low=0.0, high=3600.0))
-        p("sensor_timeout_s", 0.1, _descriptor("sensors older than this -> zero thrust, nominal joints",
-                                               low=0.0, high=60.0))
-        p("deadline_s", spec.POLICY_DT_S, _descriptor("compute time per step above which a deadline miss is "
-                                                      "counted", low=0.0, high=1.0))
-        p("estimate_frame", spec.ODOM_FRAME, _descriptor("frame of the published disturbance force: 'odom' "
-                                                         "or 'base_link'"))
-        p("torch_threads", 1, _descriptor("torch intra-op threads (1 is fastest for a batch of one)",
-                                          read_only=True))
-        declare_executor_parameter(self)
+        declare_parameters(self, PARAMETERS)
         g = self.get_parameter
         # Parameters read every step, cached (kept current by _on_set_parameters).
-        self._p = {name: g(name).value for name in ("sync_sensors", "cmd_vel_timeout_s", "sensor_timeout_s",
-                                                    "deadline_s", "estimate_frame")}
+        self._p = {
+            name: g(name).value
+            for name in ("sync_sensors", "cmd_vel_timeout_s", "sensor_timeout_s", "deadline_s", "estimate_frame")
+        }
         self.add_on_set_parameters_callback(self._on_set_parameters)
 
         self.trigger = g("trigger").value
         if self.trigger not in ("joint_states", "timer"):
             raise ValueError(f"parameter trigger must be 'joint_states' or 'timer', got {self.trigger!r}")
         if g("estimate_frame").value not in (spec.ODOM_FRAME, spec.BASE_FRAME):
-            raise ValueError(f"parameter estimate_frame must be 'odom' or 'base_link', "
-                             f"got {g('estimate_frame').value!r}")
+            raise ValueError(
+                f"parameter estimate_frame must be 'odom' or 'base_link', got {g('estimate_frame').value!r}"
+            )
 
         import torch  # here, not at import: the node's start-up error messages come first
+
+        from apc_controller.controller_step import ControllerStep
         from apc_controller.learning.bundle import PolicyBundle  # raises BundleError for bad bundles
+
         torch.set_num_threads(max(1, int(g("torch_threads").value)))
         self.policy_path = g("policy_path").value
         self.bundle = PolicyBundle(Path(self.policy_path))
-        self.controller = self.bundle.controller(1)
+        self.controller = ControllerStep(self.bundle, 1)
         self.has_estimate = self.bundle.predictor is not None
 
         # State.
-        self.prev_action = np.zeros(spec.NUM_ACTIONS)
         self.sensors: dict[str, dict] = {}  # name -> {"stamp": ns, "arrival": node-clock ns, values...}
         self.joints: dict | None = None
         self._pending_stamp: int | None = None
@@ -141,8 +152,16 @@ class ApcNode(Node):
         self.compute_s: deque = deque(maxlen=5000)
         self.periods_s: deque = deque(maxlen=5000)
         self._last_step_wall: float | None = None
-        self.counts = {"steps": 0, "deadline_misses": 0, "missed_ticks": 0, "stale_events": 0,
-                       "cmd_vel_rejected": 0, "cmd_vel_timeouts": 0, "nonfinite_actions": 0, "sensor_rejected": 0}
+        self.counts = {
+            "steps": 0,
+            "deadline_misses": 0,
+            "missed_ticks": 0,
+            "stale_events": 0,
+            "cmd_vel_rejected": 0,
+            "cmd_vel_timeouts": 0,
+            "nonfinite_actions": 0,
+            "sensor_rejected": 0,
+        }
         self._window_counts = dict(self.counts)
 
         # Topics. /joint_states is subscribed last: a wait set with several ready sensors hands it out last.
@@ -163,7 +182,8 @@ class ApcNode(Node):
         self.get_logger().info(
             f"apc_node started: policy {self.policy_path} (kind {self.bundle.kind}, latent "
             f"{self.bundle.latent_dim}, estimate {'on' if self.has_estimate else 'off'}), trigger={self.trigger}, "
-            f"use_sim_time={g('use_sim_time').value}")
+            f"use_sim_time={g('use_sim_time').value}"
+        )
 
     def _on_set_parameters(self, params) -> SetParametersResult:
         for prm in params:
@@ -180,7 +200,6 @@ class ApcNode(Node):
 
     def _on_reset(self, request, response):
         self.controller.reset()
-        self.prev_action[:] = 0.0
         response.success = True
         response.message = "controller history and previous action cleared"
         return response
@@ -193,8 +212,9 @@ class ApcNode(Node):
             return
         clamped = np.clip(cmd, COMMAND_LOW, COMMAND_HIGH)
         if not np.array_equal(clamped, cmd):
-            self.get_logger().warning(f"/cmd_vel {cmd.tolist()} clamped to the trained envelope "
-                                      f"{clamped.tolist()}", throttle_duration_sec=1.0)
+            self.get_logger().warning(
+                f"/cmd_vel {cmd.tolist()} clamped to the trained envelope {clamped.tolist()}", throttle_duration_sec=1.0
+            )
         self._cmd_vel = clamped
         self._cmd_vel_time = self._now_ns()
 
@@ -207,37 +227,31 @@ class ApcNode(Node):
 
     def _on_imu(self, msg: Imu) -> None:
         try:
-            quat = conv.quat_msg_to_wxyz(msg.orientation)
-            ang = conv.vector3_to_array(msg.angular_velocity)
-            if not np.all(np.isfinite(ang)):
-                raise ValueError("angular velocity is not finite")
+            quat, ang = conv.imu_arrays(msg)
         except ValueError as error:
             return self._reject_sensor("imu", error)
         self._store("imu", msg.header.stamp, quat=quat, ang_vel=ang)
         self._maybe_step()
 
     def _on_odom(self, msg: Odometry) -> None:
-        lin = conv.vector3_to_array(msg.twist.twist.linear)
         try:
-            if not np.all(np.isfinite(lin)):
-                raise ValueError("twist is not finite")
-            quat = conv.quat_msg_to_wxyz(msg.pose.pose.orientation)
+            lin, quat = conv.odom_arrays(msg)
         except ValueError as error:
             return self._reject_sensor("odom", error)
         self._store("odom", msg.header.stamp, lin_vel=lin, quat=quat)
         self._maybe_step()
 
     def _on_thrust(self, msg: ThrustFeedback) -> None:
-        thrust = np.asarray(msg.thrusts_n, dtype=float)
-        if thrust.shape != (spec.NUM_THRUSTERS,) or not np.all(np.isfinite(thrust)):
-            return self._reject_sensor("thrust_feedback", ValueError(f"needs 4 finite values, got {thrust.tolist()}"))
+        try:
+            thrust = conv.thrust_feedback_array(msg)
+        except ValueError as error:
+            return self._reject_sensor("thrust_feedback", error)
         self._store("thrust", msg.header.stamp, thrust=thrust)
         self._maybe_step()
 
     def _on_joint_states(self, msg: JointState) -> None:
         try:
-            pos = conv.joint_arrays_by_name(msg.name, msg.position, "position")
-            vel = conv.joint_arrays_by_name(msg.name, msg.velocity, "velocity")
+            pos, vel = conv.joint_state_arrays(msg)
         except ValueError as error:
             return self._reject_sensor("joint_states", error)
         stamp = conv.time_to_ns(msg.header.stamp)
@@ -260,7 +274,6 @@ class ApcNode(Node):
 
     def _forget(self) -> None:
         self.controller.reset()
-        self.prev_action[:] = 0.0
         self._last_stamp = self._pending_stamp = None
         self._cached_cmd = None
 
@@ -280,8 +293,9 @@ class ApcNode(Node):
         try:
             self.step(stamp)
         except Exception as error:  # noqa: BLE001 - never die mid-mission: hold the robot safe instead
-            self.get_logger().error(f"control step failed ({type(error).__name__}: {error}): safe output",
-                                    throttle_duration_sec=1.0)
+            self.get_logger().error(
+                f"control step failed ({type(error).__name__}: {error}): safe output", throttle_duration_sec=1.0
+            )
             self._publish_safe(stamp)
 
     def _on_timer(self) -> None:
@@ -309,8 +323,7 @@ class ApcNode(Node):
             self._stale = True
             self.counts["stale_events"] += 1
         self._reset_history = True  # the history has a gap: restart it when sensors come back
-        self.get_logger().warning(f"sensors stale ({why}): zero thrust, nominal joints",
-                                  throttle_duration_sec=1.0)
+        self.get_logger().warning(f"sensors stale ({why}): zero thrust, nominal joints", throttle_duration_sec=1.0)
 
     def _velocity_command(self) -> np.ndarray:
         timeout_ns = self._p["cmd_vel_timeout_s"] * 1e9
@@ -331,8 +344,9 @@ class ApcNode(Node):
         self._last_stamp = stamp_ns
         self._last_step_arrival = self.joints["arrival"]
         timeout_ns = self._p["sensor_timeout_s"] * 1e9
-        old = [name for name in SENSORS
-               if name not in self.sensors or stamp_ns - self.sensors[name]["stamp"] > timeout_ns]
+        old = [
+            name for name in SENSORS if name not in self.sensors or stamp_ns - self.sensors[name]["stamp"] > timeout_ns
+        ]
         if old:
             self._enter_stale(f"{', '.join('/' + n for n in old)} older than the joint states")
             self._publish_safe(stamp_ns)
@@ -344,20 +358,17 @@ class ApcNode(Node):
             self._reset_history = False
             self.controller.reset()
         imu, odom, thrust, joints = self.sensors["imu"], self.sensors["odom"], self.sensors["thrust"], self.joints
-        obs = build_observation(odom["lin_vel"], imu["ang_vel"], imu["quat"], self._velocity_command(),
-                                self.prev_action, joints["pos"], joints["vel"], thrust["thrust"])
-        out = self.controller.step(obs[None])
-        action = out.actions[0]
-        if not np.all(np.isfinite(action)):
+        sensors = Proprioception(
+            odom["lin_vel"], imu["ang_vel"], imu["quat"], joints["pos"], joints["vel"], thrust["thrust"]
+        )
+        out = self.controller.step(sensors, self._velocity_command())
+        if not out.finite[0]:
             self.counts["nonfinite_actions"] += 1
             self.get_logger().error("policy produced non-finite actions: safe output", throttle_duration_sec=1.0)
             self._publish_safe(stamp_ns)
             return
-        action = np.clip(action, spec.ACTION_LOW, spec.ACTION_HIGH)  # as the env clips it
-        joint_targets, thrusts = spec.action_to_commands(action)
-        self.prev_action = action
         compute = time.perf_counter() - t0
-        self._publish_command(stamp_ns, joint_targets, thrusts)
+        self._publish_command(stamp_ns, out.joint_targets_rad[0], out.thrusts_n[0])
         if self.has_estimate and out.disturbance_force_body_n is not None:
             self._publish_estimate(stamp_ns, imu["quat"], out)
         self._record(t0, compute)
@@ -381,8 +392,7 @@ class ApcNode(Node):
         self.pub_cmd.publish(msg)
 
     def _publish_safe(self, stamp_ns: int) -> None:
-        self.prev_action[:] = 0.0  # what the safe output is in action units
-        self._publish_command(stamp_ns, spec.NOMINAL_JOINT_POS_RAD, np.zeros(spec.NUM_THRUSTERS))
+        self._publish_command(stamp_ns, *self.controller.hold_safe())
 
     def _publish_estimate(self, stamp_ns: int, quat_wxyz, out) -> None:
         force_body = out.disturbance_force_body_n[0]
@@ -411,6 +421,7 @@ class ApcNode(Node):
 
         def pct(a, q):
             return f"{np.percentile(a, q):.3f}" if a.size else "nan"
+
         status = DiagnosticStatus(name="apc_node: control loop", hardware_id="apc_controller")
         if self._stale:
             status.level, status.message = DiagnosticStatus.WARN, "sensors stale: safe output"
@@ -421,18 +432,22 @@ class ApcNode(Node):
         else:
             status.level, status.message = DiagnosticStatus.OK, "ok"
         values = {
-            "policy_path": self.policy_path, "policy_kind": str(self.bundle.kind),
+            "policy_path": self.policy_path,
+            "policy_kind": str(self.bundle.kind),
             "steps_in_window": str(window["steps"]),
-            "compute_p50_ms": pct(compute, 50), "compute_p99_ms": pct(compute, 99),
+            "compute_p50_ms": pct(compute, 50),
+            "compute_p99_ms": pct(compute, 99),
             "compute_max_ms": f"{compute.max():.3f}" if compute.size else "nan",
             "period_p50_ms": pct(periods, 50),
-            "period_jitter_p99_ms": (f"{np.percentile(np.abs(periods - np.median(periods)), 99):.3f}"
-                                     if periods.size else "nan"),
+            "period_jitter_p99_ms": (
+                f"{np.percentile(np.abs(periods - np.median(periods)), 99):.3f}" if periods.size else "nan"
+            ),
             "deadline_s": str(self._p["deadline_s"]),
             # The velocity command the policy is following now (zero while /cmd_vel is timed out).
             "cmd_vel_timed_out": "true" if self._cmd_vel_timed_out else "false",
-            "cmd_vel_in_use": " ".join(f"{v:.3f}" for v in (0.0 * self._cmd_vel if self._cmd_vel_timed_out
-                                                            else self._cmd_vel)),
+            "cmd_vel_in_use": " ".join(
+                f"{v:.3f}" for v in (0.0 * self._cmd_vel if self._cmd_vel_timed_out else self._cmd_vel)
+            ),
         }
         values.update({f"{k}_total": str(v) for k, v in self.counts.items()})
         values.update({f"{k}_in_window": str(v) for k, v in window.items() if k != "steps"})
@@ -442,33 +457,11 @@ class ApcNode(Node):
         self.pub_diag.publish(msg)
 
 
-def main(args=None):
-    # SIGINT and SIGTERM are ours (rclpy's handler off): both end the spin loop, exit code 0.
-    rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
-    install_signal_handlers()
-    node = None
-    rc = 0
-    try:
-        from apc_controller.learning.bundle import BundleError
-        try:
-            node = ApcNode()
-        except (BundleError, ValueError, ParameterException) as error:
-            print(f"[apc_node] ERROR: cannot start: {error}", file=sys.stderr, flush=True)
-            return 1
-        executor = make_executor(node)
-        executor.add_node(node)
-        while running():
-            executor.spin_once(timeout_sec=0.1)  # short timeout: Python signal handlers run
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    finally:
-        ignore_signals()
-        if node is not None:
-            if node.context.ok():
-                node.get_logger().info("apc_node shutting down")
-            node.destroy_node()
-        rclpy.try_shutdown()
-    return rc
+def main(args: list[str] | None = None) -> int:
+    """``ros2 run apc_controller apc_node``."""
+    from apc_controller.learning.bundle import BundleError
+
+    return run_node("apc_node", ApcNode, startup_errors=(BundleError,), args=args)
 
 
 if __name__ == "__main__":

@@ -47,12 +47,14 @@ class BagWriter:
         self.count = 0
 
     def write(self, topic: str, msgtype: str, data: bytes, stamp_ns: int) -> None:
+        """Append one CDR-serialised message on ``topic`` at ``stamp_ns`` [ns], adding its connection once."""
         if topic not in self._connections:
             self._connections[topic] = self._writer.add_connection(topic, msgtype, typestore=self.typestore)
         self._writer.write(self._connections[topic], int(stamp_ns), bytes(data))
         self.count += 1
 
     def close(self) -> None:
+        """Finish the bag (writes the MCAP summary and metadata.yaml)."""
         self._writer.close()
 
 

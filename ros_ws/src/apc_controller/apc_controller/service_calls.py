@@ -1,8 +1,8 @@
 """Service calls that survive Fast DDS's service-discovery race.
 
 wait_for_service can return before the server's response writer has matched the client's response
-reader; the server then drops the response (ros2/ros2#1253, rmw_fastrtps#390; seen once in a
-fresh-clone CI run). An unanswered request is therefore sent again. Use only for idempotent services.
+reader; the server then drops the response (ros2/ros2#1253, rmw_fastrtps#390). An unanswered
+request is therefore sent again. Use only for idempotent services.
 """
 
 from __future__ import annotations
@@ -14,8 +14,14 @@ from rclpy.client import Client
 from rclpy.task import Future
 
 
-def call_with_resend(client: Client, request: Any, wait: Callable[[Future, float], None], timeout_s: float = 30.0,
-                     resend_s: float = 5.0, on_resend: Callable[[], None] | None = None) -> Any | None:
+def call_with_resend(
+    client: Client,
+    request: Any,
+    wait: Callable[[Future, float], None],
+    timeout_s: float = 30.0,
+    resend_s: float = 5.0,
+    on_resend: Callable[[], None] | None = None,
+) -> Any | None:
     """Send ``request`` and return the response, re-sending every ``resend_s`` without one; None when
     nothing answers within ``timeout_s``. ``wait(future, seconds)`` waits for the future at most that
     long (spinning the node, or polling when another thread spins it)."""

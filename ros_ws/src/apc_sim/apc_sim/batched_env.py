@@ -21,7 +21,10 @@ import mujoco
 import mujoco.rollout
 import numpy as np
 
-from apc_sim import model_builder, observation, reward, robot_spec as spec, world_processes as world
+from apc_common import observation
+from apc_common import robot_spec as spec
+from apc_sim import model_builder, reward
+from apc_sim import world_processes as world
 from apc_sim.env_config import EnvConfig
 from apc_sim.thrusters import ThrusterBank
 from apc_sim.water import apply_medium
@@ -31,16 +34,11 @@ _CONTROL_SPEC = mujoco.mjtState.mjSTATE_CTRL | mujoco.mjtState.mjSTATE_XFRC_APPL
 
 
 @dataclass
-class Readings:
-    """What the robot's sensors report (noise applied as configured). Arrays have a leading env axis."""
+class Readings(observation.Proprioception):
+    """What the robot's sensors report (noise applied as configured). Arrays have a leading env axis:
+    the observation's inputs plus what the simulator also publishes."""
 
-    base_lin_vel_mps: np.ndarray  # body frame (DVL-aided estimate)
-    base_ang_vel_radps: np.ndarray  # body frame (gyro)
-    quat_wxyz: np.ndarray  # orientation, body to world
-    joint_pos_rad: np.ndarray
-    joint_vel_radps: np.ndarray
     joint_torque_nm: np.ndarray
-    thrust_feedback_n: np.ndarray
     position_m: np.ndarray  # world, for odometry
     linear_accel_mps2: np.ndarray  # accelerometer (specific force), body frame
 
@@ -54,8 +52,14 @@ def default_nthread() -> int:
 class BatchedAmphibiousEnv:
     """``num_envs`` robots with auto-reset. Deterministic for a fixed seed and thread count."""
 
-    def __init__(self, num_envs: int, cfg: EnvConfig | None = None, seed: int = 0,
-                 nthread: int | None = None, scenario: world.Scenario | None = None) -> None:
+    def __init__(
+        self,
+        num_envs: int,
+        cfg: EnvConfig | None = None,
+        seed: int = 0,
+        nthread: int | None = None,
+        scenario: world.Scenario | None = None,
+    ) -> None:
         if int(num_envs) != num_envs or num_envs < 1:
             raise ValueError(f"num_envs must be a positive integer, got {num_envs}")
         self.cfg = cfg if cfg is not None else EnvConfig()
@@ -121,9 +125,21 @@ class BatchedAmphibiousEnv:
     # Everything that evolves from step to step (the model is rebuilt from the config). Physics state
     # is MuJoCo's full-physics vector; the random stream is the one numpy Generator all draws use.
     _STATE_ARRAYS: tuple[str, ...] = (
-        "state", "episode_step", "commands", "disturbance_force_world_n", "disturbance_point_body_m",
-        "disturbance_override", "prev_actions", "joint_targets_rad", "thrust_cmd_n", "obs", "privileged",
-        "_prev_lin_vel_world", "_lin_accel_world", "_sensor_out")
+        "state",
+        "episode_step",
+        "commands",
+        "disturbance_force_world_n",
+        "disturbance_point_body_m",
+        "disturbance_override",
+        "prev_actions",
+        "joint_targets_rad",
+        "thrust_cmd_n",
+        "obs",
+        "privileged",
+        "_prev_lin_vel_world",
+        "_lin_accel_world",
+        "_sensor_out",
+    )
 
     def get_state(self) -> dict:
         """A copy of everything that evolves between steps (numpy arrays, plain numbers and the random
@@ -139,8 +155,13 @@ class BatchedAmphibiousEnv:
 
     # EnvConfig fields the env is built from (the model, the thrusters' lag, the episode clock):
     # set_task_config may not change them.
-    BUILD_FIELDS: tuple[str, ...] = ("water", "spawn_height_m", "floor_contact", "thruster_time_constant_s",
-                                     "episode_length_s")
+    BUILD_FIELDS: tuple[str, ...] = (
+        "water",
+        "spawn_height_m",
+        "floor_contact",
+        "thruster_time_constant_s",
+        "episode_length_s",
+    )
 
     @classmethod
     def check_task_change(cls, current: EnvConfig, new: EnvConfig) -> None:
@@ -168,12 +189,17 @@ class BatchedAmphibiousEnv:
             rng_state, nonfinite = state["rng"], int(state["nonfinite_action_count"])
         except (KeyError, TypeError) as error:
             raise ValueError(f"env state is incomplete or malformed ({error!r})") from None
-        current = {**{name: getattr(self, name) for name in self._STATE_ARRAYS},
-                   "rotor_thrust_n": self.thrusters.rotor_thrust_n, "thruster_health": self.thrusters.health}
+        current = {
+            **{name: getattr(self, name) for name in self._STATE_ARRAYS},
+            "rotor_thrust_n": self.thrusters.rotor_thrust_n,
+            "thruster_health": self.thrusters.health,
+        }
         for name, value in arrays.items():
             if value.shape != current[name].shape:
-                raise ValueError(f"env state {name!r} has shape {value.shape}, this env needs "
-                                 f"{current[name].shape} (another num_envs or model?)")
+                raise ValueError(
+                    f"env state {name!r} has shape {value.shape}, this env needs "
+                    f"{current[name].shape} (another num_envs or model?)"
+                )
         rng = np.random.default_rng()
         try:
             rng.bit_generator.state = rng_state
@@ -235,12 +261,13 @@ class BatchedAmphibiousEnv:
         if bad.any():
             self.nonfinite_action_count += int(bad.sum())
             actions = np.where(bad, 0.0, actions)
-        actions = np.clip(actions, spec.ACTION_LOW, spec.ACTION_HIGH)
+        actions = spec.clip_action(actions)  # what is applied and what the policy sees next
         joint_targets, thrusts = spec.action_to_commands(actions)
         return self._step_physical(joint_targets, thrusts, actions)
 
-    def step_commands(self, joint_targets_rad: np.ndarray, thrusts_n: np.ndarray,
-                      prev_actions: np.ndarray | None = None):
+    def step_commands(
+        self, joint_targets_rad: np.ndarray, thrusts_n: np.ndarray, prev_actions: np.ndarray | None = None
+    ):
         """Apply physical actuator commands (clamped to limits), as the ROS simulator receives them."""
         joint_targets_rad = np.broadcast_to(np.asarray(joint_targets_rad, float), (self.num_envs, spec.NUM_JOINTS))
         thrusts_n = np.broadcast_to(np.asarray(thrusts_n, float), (self.num_envs, spec.NUM_THRUSTERS))
@@ -248,13 +275,11 @@ class BatchedAmphibiousEnv:
             raise ValueError("actuator commands must be finite")
         joint_targets_rad, thrusts_n = spec.clamp_commands(joint_targets_rad, thrusts_n)
         if prev_actions is None:
-            prev_actions = np.concatenate([thrusts_n / spec.THRUST_ACTION_SCALE_N,
-                                           (joint_targets_rad - spec.NOMINAL_JOINT_POS_RAD)
-                                           / spec.JOINT_ACTION_SCALE_RAD], -1)
+            prev_actions = spec.commands_to_action(joint_targets_rad, thrusts_n)
         return self._step_physical(joint_targets_rad, thrusts_n, prev_actions)
 
     def _step_physical(self, joint_targets: np.ndarray, thrusts: np.ndarray, actions: np.ndarray):
-        m, ctrl = self.model, self._control
+        ctrl = self._control
         target_change = joint_targets - self.joint_targets_rad
         self.joint_targets_rad = np.array(joint_targets, dtype=float)
         self.thrust_cmd_n = np.array(thrusts, dtype=float)
@@ -269,33 +294,52 @@ class BatchedAmphibiousEnv:
         ctrl[:, :, self._xfrc_force] = self.disturbance_force_world_n[:, None, :]
         ctrl[:, :, self._xfrc_torque] = np.cross(lever_world, self.disturbance_force_world_n)[:, None, :]
 
-        self._rollout.rollout(self._models, self._datas, self.state, ctrl, control_spec=_CONTROL_SPEC,
-                              skip_checks=True, nstep=spec.POLICY_SUBSTEPS, state=self._state_out,
-                              sensordata=self._sensor_out)
+        self._rollout.rollout(
+            self._models,
+            self._datas,
+            self.state,
+            ctrl,
+            control_spec=_CONTROL_SPEC,
+            skip_checks=True,
+            nstep=spec.POLICY_SUBSTEPS,
+            state=self._state_out,
+            sensordata=self._sensor_out,
+        )
         self._prev_lin_vel_world[:] = self.state[:, self._qvel][:, :3]
         self.state[:] = self._state_out[:, -1]
         self._lin_accel_world = (self.state[:, self._qvel][:, :3] - self._prev_lin_vel_world) / spec.POLICY_DT_S
         self.episode_step += 1
 
         true = self.true_readings()
-        terms = reward.reward_terms(true.base_lin_vel_mps, true.base_ang_vel_radps, self.commands,
-                                    true.joint_torque_nm, self._thrust_ctrl[:, -1], target_change,
-                                    thrust_penalty=self.cfg.thrust_penalty,
-                                    precision_weight=self.cfg.precision_weight,
-                                    precision_sigma_mps=self.cfg.precision_sigma_mps,
-                                    precision_sigma_radps=self.cfg.precision_sigma_radps)
+        terms = reward.reward_terms(
+            true.base_lin_vel_mps,
+            true.base_ang_vel_radps,
+            self.commands,
+            true.joint_torque_nm,
+            self._thrust_ctrl[:, -1],
+            target_change,
+            thrust_penalty=self.cfg.thrust_penalty,
+            precision_weight=self.cfg.precision_weight,
+            precision_sigma_mps=self.cfg.precision_sigma_mps,
+            precision_sigma_radps=self.cfg.precision_sigma_radps,
+        )
         self.last_reward_terms = terms
         roll, pitch = observation.roll_pitch(true.quat_wxyz)
         unstable = ~np.all(np.isfinite(self.state[:, self._qvel]), axis=1)
-        terminated = (np.abs(roll) > self.cfg.termination_angle_rad) | (
-            np.abs(pitch) > self.cfg.termination_angle_rad) | unstable
+        terminated = (
+            (np.abs(roll) > self.cfg.termination_angle_rad)
+            | (np.abs(pitch) > self.cfg.termination_angle_rad)
+            | unstable
+        )
         truncated = (self.episode_step >= self.cfg.episode_length_steps) & ~terminated
         done = terminated | truncated
-        info = {"reward_terms": terms,
-                "tracking": reward.normalised_tracking(terms["r_vel"], terms["r_ang"]),
-                "episode_step": self.episode_step.copy(),
-                "base_lin_vel_mps": true.base_lin_vel_mps,  # before any auto-reset
-                "base_ang_vel_radps": true.base_ang_vel_radps}
+        info = {
+            "reward_terms": terms,
+            "tracking": reward.normalised_tracking(terms["r_vel"], terms["r_ang"]),
+            "episode_step": self.episode_step.copy(),
+            "base_lin_vel_mps": true.base_lin_vel_mps,  # before any auto-reset
+            "base_ang_vel_radps": true.base_ang_vel_radps,
+        }
 
         alive = np.flatnonzero(~done)
         if alive.size:
@@ -403,7 +447,15 @@ class BatchedAmphibiousEnv:
     def _update_observation(self) -> None:
         self.readings = self.noisy_readings()
         r = self.readings
-        observation.build_observation(r.base_lin_vel_mps, r.base_ang_vel_radps, r.quat_wxyz, self.commands,
-                                      self.prev_actions, r.joint_pos_rad, r.joint_vel_radps,
-                                      r.thrust_feedback_n, out=self.obs)
+        observation.build_observation(
+            r.base_lin_vel_mps,
+            r.base_ang_vel_radps,
+            r.quat_wxyz,
+            self.commands,
+            self.prev_actions,
+            r.joint_pos_rad,
+            r.joint_vel_radps,
+            r.thrust_feedback_n,
+            out=self.obs,
+        )
         self.privileged[:] = observation.build_privileged(self.disturbance_force_body_n, self.thrusters.health)

@@ -2,10 +2,10 @@
 
 from __future__ import annotations
 
-import math
 from dataclasses import asdict, dataclass, field
 
-from apc_sim import reward, robot_spec as spec
+from apc_common import robot_spec as spec
+from apc_sim import reward
 from apc_sim.water import WaterConfig
 
 
@@ -13,10 +13,10 @@ from apc_sim.water import WaterConfig
 class CommandRanges:
     """Uniform command ranges (Table I): body-frame velocities [m/s] and yaw rate [rad/s]."""
 
-    vx_mps: tuple[float, float] = (-1.0, 1.0)
-    vy_mps: tuple[float, float] = (-0.5, 0.5)
-    vz_mps: tuple[float, float] = (-0.5, 0.5)
-    yaw_rate_radps: tuple[float, float] = (-math.pi, math.pi)
+    vx_mps: tuple[float, float] = (spec.COMMAND_LOW[0], spec.COMMAND_HIGH[0])
+    vy_mps: tuple[float, float] = (spec.COMMAND_LOW[1], spec.COMMAND_HIGH[1])
+    vz_mps: tuple[float, float] = (spec.COMMAND_LOW[2], spec.COMMAND_HIGH[2])
+    yaw_rate_radps: tuple[float, float] = (spec.COMMAND_LOW[3], spec.COMMAND_HIGH[3])
 
     def as_bounds(self) -> tuple[tuple[float, float, float, float], tuple[float, float, float, float]]:
         """(low, high) of the 4 commands in observation order vx, vy, vz, yaw rate."""
@@ -50,8 +50,8 @@ class EnvConfig:
     lateral_command_probability: float = 0.0
     # Training-only as well: the probability that a resampled command is all zero (hold station), drawn
     # after the sideways mix. Under Table I's 4-D uniform draw a command near zero on every axis is rare,
-    # and the shipped apc32 drifts backwards at 0.22 m/s when told to hold still
-    # (scripts/command_response.py). 0 = Table I's commands, the same random stream.
+    # so a policy trained on it alone drifts when told to hold still (scripts/analysis/command_response.py).
+    # 0 = Table I's commands, the same random stream.
     zero_command_probability: float = 0.0
     noise: NoiseConfig = field(default_factory=NoiseConfig)
     # World processes (Sec. IV-B): every period a new disturbance and a fault draw per thruster.
@@ -111,8 +111,9 @@ class EnvConfig:
         if not self.disturbance_max_n >= 0:
             raise ValueError(f"disturbance_max_n must be >= 0 N, got {self.disturbance_max_n}")
         if self.disturbance_application not in ("random_point", "centre"):
-            raise ValueError(f"disturbance_application must be 'random_point' or 'centre', "
-                             f"got {self.disturbance_application!r}")
+            raise ValueError(
+                f"disturbance_application must be 'random_point' or 'centre', got {self.disturbance_application!r}"
+            )
         if not 0.0 <= self.fault_probability <= 1.0:
             raise ValueError(f"fault_probability must be in [0, 1], got {self.fault_probability}")
         if not 0.0 <= self.fault_recovery_probability <= 1.0:
@@ -126,8 +127,10 @@ class EnvConfig:
         if not self.precision_weight >= 0:
             raise ValueError(f"precision_weight must be >= 0, got {self.precision_weight}")
         if not (self.precision_sigma_mps > 0 and self.precision_sigma_radps > 0):
-            raise ValueError(f"precision_sigma_mps and precision_sigma_radps must be > 0, got "
-                             f"{self.precision_sigma_mps}, {self.precision_sigma_radps}")
+            raise ValueError(
+                f"precision_sigma_mps and precision_sigma_radps must be > 0, got "
+                f"{self.precision_sigma_mps}, {self.precision_sigma_radps}"
+            )
         if not self.thruster_time_constant_s >= 0:
             raise ValueError(f"thruster_time_constant_s must be >= 0, got {self.thruster_time_constant_s}")
         if not self.termination_angle_rad > 0:
@@ -141,10 +144,12 @@ class EnvConfig:
 
     @property
     def episode_length_steps(self) -> int:
+        """Policy steps per episode."""
         return int(round(self.episode_length_s / spec.POLICY_DT_S))
 
     @property
     def world_period_steps(self) -> int:
+        """Policy steps per world period (new disturbance and fault draws)."""
         return max(1, int(round(self.world_period_s / spec.POLICY_DT_S)))
 
     @property
@@ -156,7 +161,9 @@ class EnvConfig:
 
     @property
     def command_resample_steps(self) -> int:
+        """Policy steps between command resamples."""
         return max(1, int(round(self.command_resample_s / spec.POLICY_DT_S)))
 
     def to_dict(self) -> dict:
+        """Plain data for the manifest."""
         return asdict(self)

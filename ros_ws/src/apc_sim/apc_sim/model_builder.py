@@ -10,7 +10,7 @@ from __future__ import annotations
 import mujoco
 import numpy as np
 
-from apc_sim import robot_spec as spec
+from apc_common import robot_spec as spec
 
 #: Indices into ``model.actuator`` / ``data.ctrl``: 12 joint PD actuators, 4 thrusters, 1 buoyancy.
 JOINT_ACTUATOR_SLICE = slice(0, spec.NUM_JOINTS)
@@ -82,12 +82,14 @@ def build_mjcf(spawn_height_m: float = 2.0) -> str:
         f'    <position name="{name}" joint="{name}" kp="{spec.JOINT_KP_NM_PER_RAD}" '
         f'kv="{spec.JOINT_KD_NMS_PER_RAD}" forcerange="{-spec.JOINT_TORQUE_LIMIT_NM[k]} '
         f'{spec.JOINT_TORQUE_LIMIT_NM[k]}" ctrlrange="{spec.JOINT_LOWER_RAD[k]:.6g} {spec.JOINT_UPPER_RAD[k]:.6g}"/>'
-        for k, name in enumerate(spec.JOINT_NAMES))
+        for k, name in enumerate(spec.JOINT_NAMES)
+    )
     # Thrust along the thruster site's x axis; the control is the force actually produced [N].
     thrusters = "\n".join(
         f'    <general name="{name}" site="{leg}_thruster_site" gear="1 0 0 0 0 0" '
         f'ctrlrange="{spec.THRUST_MIN_N} {spec.THRUST_MAX_N}"/>'
-        for leg, name in zip(spec.LEG_NAMES, spec.THRUSTER_NAMES))
+        for leg, name in zip(spec.LEG_NAMES, spec.THRUSTER_NAMES)
+    )
     torque_sensors = "\n".join(f'    <actuatorfrc name="{n}_torque" actuator="{n}"/>' for n in spec.JOINT_NAMES)
     sx, sy, sz = (s / 2 for s in spec.TRUNK_SIZE_M)
     return f"""<mujoco model="apc_b1_amphibious">
@@ -130,7 +132,7 @@ def build_model(spawn_height_m: float = 2.0) -> mujoco.MjModel:
 def nominal_qpos(model: mujoco.MjModel) -> np.ndarray:
     """The free-floating nominal configuration (trunk at its spawn pose, joints nominal)."""
     qpos = model.qpos0.copy()
-    qpos[7:7 + spec.NUM_JOINTS] = spec.NOMINAL_JOINT_POS_RAD
+    qpos[7 : 7 + spec.NUM_JOINTS] = spec.NOMINAL_JOINT_POS_RAD
     return qpos
 
 

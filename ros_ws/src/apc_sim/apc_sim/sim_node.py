@@ -1,43 +1,23 @@
-"""``sim_node``: the MuJoCo amphibious-quadruped simulator on ROS 2 (a batch of one of the training env).
+"""``sim_node``: the MuJoCo amphibious-quadruped simulator on ROS 2.
 
-Thin by design: parameters, topics, QoS, timing and safety; the physics, sensors and world processes
-are :class:`apc_sim.batched_env.BatchedAmphibiousEnv` (the same code training ran), with its
-auto-reset disabled (episode length 1e9 s, termination angle 10 rad): the simulator resets only on
-``/sim/reset``.
+Parameters, topics, QoS, timing and safety around :class:`apc_sim.simulator.Simulator` (a batch of one
+of the training env, never resetting by itself). Topics, services and parameters: docs/ros_interface.md.
 
 Per 50 Hz tick k (sim time k * 0.02 s) it publishes, in this order and all stamped k * 0.02 s:
 ``/clock``, ``/sim/ground_truth``, ``/imu``, ``/odom``, ``/thrust_feedback`` and ``/joint_states``
-(last, so a controller that ticks on it has the rest of the tick). Sensor values are the env's
-noisy readings, i.e. exactly what training's observation used.
+(last, so a controller that ticks on it has the rest of the tick).
 
-Modes (parameter ``mode``, read-only):
-  lockstep  publish tick k, wait for the ActuatorCommand stamped k (a command stamped later than k,
-            or with a zero stamp, also counts; an older stamp is held but does not advance), then
-            step. No command within ``lockstep_timeout_s`` of wall time: step anyway (the watchdog
-            below decides what is applied), so a dead controller never deadlocks the simulator.
-            Until the first valid command ever arrives (``lockstep_wait_for_first_command``) tick 0
-            is only republished, so an episode starts when the controller is up; with
-            ``lockstep_wait_for_subscribers`` N it is also held until /odom has N matched subscriptions.
-  realtime  step on a wall-clock schedule of 50 Hz * ``real_time_factor`` with the latest valid
-            command (held).
+Modes (parameter ``mode``):
+  lockstep  publish tick k, wait for the ActuatorCommand stamped k (a later stamp, or a zero stamp,
+            also counts; an older stamp is held but does not advance), then step. No command within
+            ``lockstep_timeout_s`` of wall time: step anyway (the watchdog decides what is applied),
+            so a dead controller never deadlocks the simulator. Until the first valid command
+            (``lockstep_wait_for_first_command``) tick 0 is only republished.
+  realtime  step on a wall-clock schedule of 50 Hz * ``real_time_factor`` with the latest valid command.
 
-Services: /sim/reset (std_srvs/Trigger: the seeded initial state again; sim time keeps counting),
-/sim/inject_fault (thruster index 0..3, health in [0, 1]), /sim/set_disturbance (a constant
-world-frame force at the trunk centre, or back to the random process). Invalid requests get
-success=false and a message.
-
-Parameters: mode, real_time_factor, lockstep_timeout_s, lockstep_wait_for_first_command,
-lockstep_wait_for_subscribers, watchdog_timeout_s, disturbance_max_n and fault_probability (the
-training env's random processes, both 0 by default), water_current [m/s, odom], noise_enabled, seed, scenario_file (YAML/JSON with
-Scenario.from_dict keys; its random_* flags then decide which random processes run, its scripted
-disturbances and faults play on the episode clock, its commands are not used: commands come from
-/cmd_vel to the controller), water_enabled, publish_ground_truth, executor, and the read-only
-physics_dt / tick_dt of robot_spec. See ``ros2 param describe`` (descriptors) for ranges.
-
-Safety: commands need exactly 12 joint targets and 4 thrusts, all finite (otherwise rejected with a
-warning at most once per second, the last valid command is held); valid ones are clamped to the
-joint range and thrust limits and applied together. Watchdog: no valid command for
-``watchdog_timeout_s`` (0.2 s) of sim time -> zero thrust, joints held at the nominal pose.
+Safety: commands need exactly 12 joint targets and 4 thrusts, all finite (otherwise rejected, the
+last valid command is held); the simulator clamps them to the limits. Watchdog: no valid command
+for ``watchdog_timeout_s`` of sim time -> zero thrust, joints held at the nominal pose.
 """
 
 from __future__ import annotations
@@ -47,37 +27,44 @@ import sys
 import time
 
 import numpy as np
-import rclpy
+from nav_msgs.msg import Odometry
 from rcl_interfaces.msg import SetParametersResult
-from rclpy.exceptions import ParameterException
-from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.executors import Executor
 from rclpy.node import Node
 from rclpy.qos import QoSDurabilityPolicy, QoSHistoryPolicy, QoSProfile, QoSReliabilityPolicy, qos_profile_sensor_data
-from rclpy.signals import SignalHandlerOptions
-
-from apc_msgs.msg import ActuatorCommand, SimGroundTruth, ThrustFeedback
-from apc_msgs.srv import InjectFault, SetDisturbance
-from nav_msgs.msg import Odometry
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import Imu, JointState
 from std_srvs.srv import Trigger
 
-from apc_sim import robot_spec as spec
-from apc_sim import ros_conversions as conv
-from apc_sim.node_runtime import (COMMAND_QOS, declare_executor_parameter, descriptor as _descriptor,
-                                  ignore_signals, install_signal_handlers, make_executor, running)
-from apc_sim import world_processes as world
-from apc_sim.sim_setup import default_scenario, load_scenario, make_sim_env, make_sim_env_config, reset_sim_env
+from apc_common import robot_spec as spec
+from apc_common import ros_conversions as conv
+from apc_common.node_runtime import COMMAND_QOS, EXECUTOR_PARAMETER, Parameter, declare_parameters, run_node, running
+from apc_msgs.msg import ActuatorCommand, SimGroundTruth, ThrustFeedback
+from apc_msgs.srv import InjectFault, SetDisturbance
+from apc_sim.simulator import (
+    Simulator,
+    check_current,
+    check_disturbance_max,
+    check_fault_probability,
+    default_scenario,
+    load_scenario,
+    make_sim_env_config,
+)
 
 #: /clock as rosgraph expects it (reliable, depth 1 would drop nothing on localhost either).
-CLOCK_QOS = QoSProfile(history=QoSHistoryPolicy.KEEP_LAST, depth=10,
-                       reliability=QoSReliabilityPolicy.RELIABLE, durability=QoSDurabilityPolicy.VOLATILE)
+CLOCK_QOS = QoSProfile(
+    history=QoSHistoryPolicy.KEEP_LAST,
+    depth=10,
+    reliability=QoSReliabilityPolicy.RELIABLE,
+    durability=QoSDurabilityPolicy.VOLATILE,
+)
 
 MODES = ("lockstep", "realtime")
 
 
 def _service(handler):
     """A service callback that answers success=false with the error instead of dying on one."""
+
     def wrapped(self, request, response):
         try:
             return handler(self, request, response)
@@ -86,59 +73,87 @@ def _service(handler):
             response.message = f"{type(error).__name__}: {error}"
             self.get_logger().error(f"service {handler.__name__} failed: {response.message}")
             return response
+
     wrapped.__name__ = handler.__name__
     return wrapped
 
 
+#: Every sim_node parameter (docs/ros_interface.md lists them with these defaults).
+PARAMETERS: tuple[Parameter, ...] = (
+    Parameter(
+        "physics_dt", spec.PHYSICS_DT_S, "physics step [s] (robot_spec; 4 substeps per 50 Hz tick)", read_only=True
+    ),
+    Parameter("tick_dt", spec.POLICY_DT_S, "control tick [s] (robot_spec)", read_only=True),
+    Parameter("mode", "lockstep", "'lockstep' (wait for each tick's command) or 'realtime'", read_only=True),
+    Parameter("real_time_factor", 1.0, "realtime mode: sim seconds per wall second", low=0.01, high=100.0),
+    Parameter("lockstep_timeout_s", 0.2, "lockstep: wall time to wait for a tick's command", low=0.001, high=60.0),
+    Parameter(
+        "lockstep_wait_for_first_command",
+        True,
+        "lockstep: hold tick 0 (republished) until the first valid command arrives",
+    ),
+    Parameter(
+        "lockstep_wait_for_subscribers",
+        0,
+        "lockstep: also hold tick 0 until /odom has this many matched "
+        "subscriptions (so a recorder or test probe that discovers the simulator late misses no tick)",
+        read_only=True,
+    ),
+    Parameter(
+        "watchdog_timeout_s", 0.2, "sim time without a valid command before thrust is zeroed", low=0.0, high=60.0
+    ),
+    Parameter(
+        "disturbance_max_n",
+        0.0,
+        "random disturbance process: each world axis uniform in [-F, F] N, new every 4 s (0 = none)",
+        low=0.0,
+        high=1000.0,
+    ),
+    Parameter("fault_probability", 0.0, "random thruster faults: probability per thruster per 4 s", low=0.0, high=1.0),
+    Parameter("water_current", [0.0, 0.0, 0.0], "uniform water current, odom frame [m/s] (3 floats)"),
+    Parameter("noise_enabled", True, "sensor noise of Table I on the published sensors"),
+    Parameter("seed", 0, "seed of the world processes, initial state and noise (reset re-seeds)", read_only=True),
+    Parameter("scenario_file", "", "YAML/JSON scenario (Scenario.from_dict keys); '' = none", read_only=True),
+    Parameter("water_enabled", True, "water (fluid forces, buoyancy); false = land with a floor", read_only=True),
+    Parameter("publish_ground_truth", True, "publish /sim/ground_truth"),
+    EXECUTOR_PARAMETER,
+)
+
+
 class SimNode(Node):
+    """The simulator node: actuator commands in, sensors, ground truth and /clock out."""
+
     def __init__(self):
         super().__init__("sim_node")
-        p = self.declare_parameter
-        p("physics_dt", spec.PHYSICS_DT_S,
-          _descriptor("physics step [s] (robot_spec; 4 substeps per 50 Hz tick)", read_only=True))
-        p("tick_dt", spec.POLICY_DT_S, _descriptor("control tick [s] (robot_spec)", read_only=True))
-        p("mode", "lockstep", _descriptor("'lockstep' (wait for each tick's command) or 'realtime'",
-                                          read_only=True))
-        p("real_time_factor", 1.0, _descriptor("realtime mode: sim seconds per wall second", low=0.01, high=100.0))
-        p("lockstep_timeout_s", 0.2, _descriptor("lockstep: wall time to wait for a tick's command", low=0.001,
-                                                 high=60.0))
-        p("lockstep_wait_for_first_command", True,
-          _descriptor("lockstep: hold tick 0 (republished) until the first valid command arrives"))
-        p("lockstep_wait_for_subscribers", 0,
-          _descriptor("lockstep: also hold tick 0 until /odom has this many matched subscriptions (so a "
-                      "recorder or test probe that discovers the simulator late misses no tick)", read_only=True))
-        p("watchdog_timeout_s", 0.2, _descriptor("sim time without a valid command before thrust is zeroed",
-                                                 low=0.0, high=60.0))
-        p("disturbance_max_n", 0.0, _descriptor("random disturbance process: each world axis uniform in "
-                                                "[-F, F] N, new every 4 s (0 = none)", low=0.0, high=1000.0))
-        p("fault_probability", 0.0, _descriptor("random thruster faults: probability per thruster per 4 s",
-                                                low=0.0, high=1.0))
-        p("water_current", [0.0, 0.0, 0.0], _descriptor("uniform water current, odom frame [m/s] (3 floats)"))
-        p("noise_enabled", True, _descriptor("sensor noise of Table I on the published sensors"))
-        p("seed", 0, _descriptor("seed of the world processes, initial state and noise (reset re-seeds)",
-                                 read_only=True))
-        p("scenario_file", "", _descriptor("YAML/JSON scenario (Scenario.from_dict keys); '' = none",
-                                           read_only=True))
-        p("water_enabled", True, _descriptor("water (fluid forces, buoyancy); false = land with a floor",
-                                             read_only=True))
-        p("publish_ground_truth", True, _descriptor("publish /sim/ground_truth"))
-        declare_executor_parameter(self)
+        declare_parameters(self, PARAMETERS)
         g = self.get_parameter
         # Parameters read every tick, cached (kept current by _on_set_parameters).
-        self._p = {name: g(name).value for name in ("real_time_factor", "lockstep_timeout_s", "watchdog_timeout_s",
-                                                    "lockstep_wait_for_first_command", "publish_ground_truth")}
+        self._p = {
+            name: g(name).value
+            for name in (
+                "real_time_factor",
+                "lockstep_timeout_s",
+                "watchdog_timeout_s",
+                "lockstep_wait_for_first_command",
+                "publish_ground_truth",
+            )
+        }
 
         self.mode = g("mode").value
         if self.mode not in MODES:
             raise ValueError(f"parameter mode must be one of {MODES}, got {self.mode!r}")
-        current = self._check_current(g("water_current").value)
         self.seed = int(g("seed").value)
-        cfg = make_sim_env_config(g("disturbance_max_n").value, g("fault_probability").value, current,
-                                  g("noise_enabled").value, g("water_enabled").value)
+        cfg = make_sim_env_config(
+            g("disturbance_max_n").value,
+            g("fault_probability").value,
+            check_current(g("water_current").value),
+            g("noise_enabled").value,
+            g("water_enabled").value,
+        )
         scenario_file = g("scenario_file").value
         # No scenario: random processes per the parameters (both off by default), no random commands.
         scenario = load_scenario(scenario_file) if scenario_file else default_scenario()
-        self.env = make_sim_env(cfg, self.seed, scenario)
+        self.sim = Simulator(cfg, self.seed, scenario)
 
         # Command state.
         self.tick = 0
@@ -169,36 +184,27 @@ class SimNode(Node):
             f"sim_node started: mode={self.mode}, physics_dt={spec.PHYSICS_DT_S} s, tick={spec.POLICY_DT_S} s, "
             f"water={'on' if cfg.water.enabled else 'off'}, noise={'on' if cfg.noise.enabled else 'off'}, "
             f"disturbance_max_n={cfg.disturbance_max_n}, fault_probability={cfg.fault_probability}, "
-            f"seed={self.seed}, scenario={scenario_file or 'none'}")
+            f"seed={self.seed}, scenario={scenario_file or 'none'}"
+        )
 
     # ------------------------------------------------------------------------------------------
     # Parameters
-    @staticmethod
-    def _check_current(value) -> tuple[float, float, float]:
-        current = tuple(float(v) for v in value)
-        if len(current) != 3 or not all(math.isfinite(v) for v in current):
-            raise ValueError(f"water_current must be 3 finite floats [m/s], got {list(value)}")
-        return current
-
     def _on_set_parameters(self, params) -> SetParametersResult:
-        cfg = self.env.cfg
-        updates = []
+        # Check every value first, then apply: a rejected set changes nothing.
+        sim, updates = self.sim, []
         for prm in params:
             name, value = prm.name, prm.value
             try:
                 if name == "disturbance_max_n":
-                    if not (math.isfinite(value) and value >= 0):
-                        raise ValueError("must be a finite value >= 0")
-                    updates.append(lambda v=value: setattr(cfg, "disturbance_max_n", float(v)))
+                    updates.append(lambda v=check_disturbance_max(value): sim.set_random_processes(disturbance_max_n=v))
                 elif name == "fault_probability":
-                    if not 0.0 <= value <= 1.0:
-                        raise ValueError("must be in [0, 1]")
-                    updates.append(lambda v=value: setattr(cfg, "fault_probability", float(v)))
+                    updates.append(
+                        lambda v=check_fault_probability(value): sim.set_random_processes(fault_probability=v)
+                    )
                 elif name == "water_current":
-                    current = self._check_current(value)
-                    updates.append(lambda c=current: self._set_current(c))
+                    updates.append(lambda c=check_current(value): sim.set_current(c))
                 elif name == "noise_enabled":
-                    updates.append(lambda v=value: setattr(cfg.noise, "enabled", bool(v)))
+                    updates.append(lambda v=value: sim.set_noise_enabled(v))
                 elif name in ("real_time_factor", "lockstep_timeout_s"):
                     if not (math.isfinite(value) and value > 0):
                         raise ValueError("must be > 0")
@@ -214,15 +220,10 @@ class SimNode(Node):
                 self._p[prm.name] = prm.value
         return SetParametersResult(successful=True)
 
-    def _set_current(self, current) -> None:
-        self.env.cfg.water.current_mps = tuple(current)
-        if self.env.cfg.water.enabled:
-            self.env.model.opt.wind[:] = current
-
     # ------------------------------------------------------------------------------------------
     # Messages
     def _init_messages(self) -> None:
-        noise = self.env.cfg.noise
+        noise = self.sim.noise
         self._msg_clock = Clock()
         self._msg_joints = JointState()
         self._msg_joints.header.frame_id = spec.BASE_FRAME
@@ -252,61 +253,63 @@ class SimNode(Node):
 
     def publish_state(self) -> None:
         """Publish the state of the current tick (everything stamped tick * 0.02 s)."""
-        env, r = self.env, self.env.readings
+        r = self.sim.sensors()
         stamp = conv.tick_to_time(self.tick)
-        if self.env.cfg.noise.enabled != self._noise_on:
-            self._noise_covariances(self.env.cfg.noise)
+        if self.sim.noise.enabled != self._noise_on:
+            self._noise_covariances(self.sim.noise)
         self._msg_clock.clock = stamp
         self.pub_clock.publish(self._msg_clock)
 
-        quat = r.quat_wxyz[0]
         if self._p["publish_ground_truth"]:
-            t = self._msg_truth
+            truth, t = self.sim.ground_truth(), self._msg_truth
             t.header.stamp = stamp
-            t.disturbance_force_n = conv.vector3(env.disturbance_force_world_n[0])
-            t.disturbance_force_body_n = conv.vector3(env.disturbance_force_body_n[0])
-            t.thruster_health = env.thrusters.health[0].tolist()
+            t.disturbance_force_n = conv.vector3(truth.disturbance_force_world_n)
+            t.disturbance_force_body_n = conv.vector3(truth.disturbance_force_body_n)
+            t.thruster_health = truth.thruster_health.tolist()
             self.pub_truth.publish(t)
 
         imu = self._msg_imu
         imu.header.stamp = stamp
-        imu.orientation = conv.quat_wxyz_to_msg(quat)
-        imu.angular_velocity = conv.vector3(r.base_ang_vel_radps[0])
-        imu.linear_acceleration = conv.vector3(r.linear_accel_mps2[0])
+        imu.orientation = conv.quat_wxyz_to_msg(r.quat_wxyz)
+        imu.angular_velocity = conv.vector3(r.base_ang_vel_radps)
+        imu.linear_acceleration = conv.vector3(r.linear_accel_mps2)
         self.pub_imu.publish(imu)
 
         odom = self._msg_odom
         odom.header.stamp = stamp
-        pos = r.position_m[0]
+        pos = r.position_m
         odom.pose.pose.position.x, odom.pose.pose.position.y, odom.pose.pose.position.z = (float(v) for v in pos)
         odom.pose.pose.orientation = imu.orientation
-        odom.twist.twist.linear = conv.vector3(r.base_lin_vel_mps[0])
+        odom.twist.twist.linear = conv.vector3(r.base_lin_vel_mps)
         odom.twist.twist.angular = imu.angular_velocity
         self.pub_odom.publish(odom)
 
         thrust = self._msg_thrust
         thrust.header.stamp = stamp
-        thrust.thrusts_n = r.thrust_feedback_n[0].tolist()
+        thrust.thrusts_n = r.thrust_feedback_n.tolist()
         self.pub_thrust.publish(thrust)
 
         joints = self._msg_joints
         joints.header.stamp = stamp
-        joints.position = r.joint_pos_rad[0].tolist()
-        joints.velocity = r.joint_vel_radps[0].tolist()
-        joints.effort = r.joint_torque_nm[0].tolist()
+        joints.position = r.joint_pos_rad.tolist()
+        joints.velocity = r.joint_vel_radps.tolist()
+        joints.effort = r.joint_torque_nm.tolist()
         self.pub_joints.publish(joints)  # last: a controller ticking on it has the whole tick
 
     # ------------------------------------------------------------------------------------------
     # Commands, watchdog, stepping
     def _on_command(self, msg: ActuatorCommand) -> None:
         try:
-            joints, thrusts = conv.validate_actuator_arrays(msg.joint_position_targets_rad, msg.thrusts_n)
+            joints, thrusts = spec.check_actuator_commands(msg.joint_position_targets_rad, msg.thrusts_n)
         except ValueError as error:
             self.commands_rejected += 1
-            self.get_logger().warning(f"rejected /apc/actuator_cmd ({error}); holding the last valid command "
-                                      f"[{self.commands_rejected} rejected so far]", throttle_duration_sec=1.0)
+            self.get_logger().warning(
+                f"rejected /apc/actuator_cmd ({error}); holding the last valid command "
+                f"[{self.commands_rejected} rejected so far]",
+                throttle_duration_sec=1.0,
+            )
             return
-        self._held_joint, self._held_thrust = spec.clamp_commands(joints, thrusts)
+        self._held_joint, self._held_thrust = joints, thrusts  # the simulator clamps them to the limits
         self.commands_received += 1
         self._last_cmd_tick = self.tick
         if self._watchdog_tripped:
@@ -327,14 +330,15 @@ class SimNode(Node):
                 self.get_logger().warning(
                     f"watchdog: no valid /apc/actuator_cmd for "
                     f"{(self.tick - self._last_cmd_tick) * spec.POLICY_DT_S:.2f} s of sim time: zero thrust, "
-                    f"joints held at the nominal pose")
+                    f"joints held at the nominal pose"
+                )
             return spec.NOMINAL_JOINT_POS_RAD, np.zeros(spec.NUM_THRUSTERS)
         return self._held_joint, self._held_thrust
 
     def advance(self) -> None:
         """Step the physics one tick with the command the watchdog allows, then publish the new state."""
         joints, thrusts = self._command_to_apply()
-        self.env.step_commands(joints, thrusts)
+        self.sim.apply_command(joints, thrusts)
         self.tick += 1
         self._cmd_for_tick = False
         self.publish_state()
@@ -343,7 +347,7 @@ class SimNode(Node):
     # Services
     @_service
     def _on_reset(self, request, response):
-        reset_sim_env(self.env, self.seed)  # every reset starts the same, seeded episode
+        self.sim.reset()  # every reset starts the same, seeded episode
         self._held_joint = spec.NOMINAL_JOINT_POS_RAD.copy()
         self._held_thrust = np.zeros(spec.NUM_THRUSTERS)
         # Sim time keeps increasing (use_sim_time nodes dislike time jumping back): the reset state is
@@ -359,14 +363,11 @@ class SimNode(Node):
     @_service
     def _on_inject_fault(self, request, response):
         index, health = int(request.thruster_index), float(request.health)
-        if not 0 <= index < spec.NUM_THRUSTERS:
-            response.success = False
-            response.message = f"thruster_index must be 0..{spec.NUM_THRUSTERS - 1} (FL, FR, RL, RR), got {index}"
-        elif not (math.isfinite(health) and 0.0 <= health <= 1.0):
-            response.success = False
-            response.message = f"health must be in [0, 1], got {health}"
+        try:
+            self.sim.set_thruster_health(index, health)
+        except ValueError as error:
+            response.success, response.message = False, str(error)
         else:
-            self.env.thrusters.set_health(0, index, health)
             response.success = True
             response.message = f"thruster {index} ({spec.LEG_NAMES[index]}) health set to {health:.2f}"
         self._log_service("/sim/inject_fault", response)
@@ -374,26 +375,12 @@ class SimNode(Node):
 
     @_service
     def _on_set_disturbance(self, request, response):
-        if request.use_random_process:
-            self.env.set_disturbance(None)
-            if self.env.scenario is None or self.env.scenario.random_disturbances:  # a fresh draw now
-                force, point = world.sample_disturbances(self.env.rng, self.env.cfg, 1)
-            else:  # the scenario has no random process: back to no force (until its next event)
-                force, point = np.zeros((1, 3)), np.zeros((1, 3))
-            self.env.disturbance_force_world_n[0] = force[0]
-            self.env.disturbance_point_body_m[0] = point[0]
+        force = None if request.use_random_process else conv.vector3_to_array(request.force_n)
+        try:
+            response.message = self.sim.set_disturbance(force)
             response.success = True
-            response.message = (f"random disturbance process (disturbance_max_n="
-                                f"{self.env.cfg.disturbance_max_n} N)")
-        else:
-            force = conv.vector3_to_array(request.force_n)
-            if not np.all(np.isfinite(force)):
-                response.success = False
-                response.message = f"force_n must be finite, got {force.tolist()}"
-            else:
-                self.env.set_disturbance(force)
-                response.success = True
-                response.message = f"constant disturbance {force.tolist()} N (odom frame) at the trunk centre"
+        except ValueError as error:
+            response.success, response.message = False, str(error)
         self._log_service("/sim/set_disturbance", response)
         return response
 
@@ -406,7 +393,8 @@ class SimNode(Node):
 
     # ------------------------------------------------------------------------------------------
     # Main loops
-    def run(self, executor: SingleThreadedExecutor) -> None:
+    def run(self, executor: Executor) -> None:
+        """Publish tick 0, then step in the configured mode until stopped."""
         self.publish_state()
         if self.mode == "lockstep":
             self._run_lockstep(executor)
@@ -429,8 +417,9 @@ class SimNode(Node):
                 if holding or (self._last_cmd_tick is None and self._p["lockstep_wait_for_first_command"]):
                     if not waiting_logged:
                         waiting_logged = True
-                        self.get_logger().info("lockstep: waiting for the first /apc/actuator_cmd "
-                                               "(republishing the current tick)")
+                        self.get_logger().info(
+                            "lockstep: waiting for the first /apc/actuator_cmd (republishing the current tick)"
+                        )
                     self.publish_state()
                 else:
                     self.advance()  # missing command: the watchdog decides what is applied
@@ -452,32 +441,16 @@ class SimNode(Node):
             executor.spin_once(timeout_sec=min(next_tick - now, 0.1))
 
 
-def main(args=None):
-    # SIGINT and SIGTERM are ours (rclpy's handler off): both end the spin loop, exit code 0.
-    rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
-    install_signal_handlers()
-    node = None
-    rc = 0
-    try:
-        try:
-            node = SimNode()
-            executor = make_executor(node)
-        except (ValueError, OSError, ParameterException) as error:  # bad parameters or scenario file
-            print(f"[sim_node] ERROR: cannot start: {error}", file=sys.stderr, flush=True)
-            return 1
-        executor.add_node(node)
-        node.run(executor)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    finally:
-        ignore_signals()
-        if node is not None:
-            if node.context.ok():
-                node.get_logger().info("sim_node shutting down")
-            node.env.close()
-            node.destroy_node()
-        rclpy.try_shutdown()
-    return rc
+def main(args: list[str] | None = None) -> int:
+    """``ros2 run apc_sim sim_node``."""
+    return run_node(
+        "sim_node",
+        SimNode,
+        startup_errors=(OSError,),
+        spin=lambda node, executor: node.run(executor),
+        close=lambda node: node.sim.close(),
+        args=args,
+    )
 
 
 if __name__ == "__main__":

@@ -11,14 +11,18 @@ import math
 
 import numpy as np
 
-from apc_sim import robot_spec as spec
+from apc_common import robot_spec as spec
 
 
 class ThrusterBank:
     """The 4 thrusters of ``num_envs`` robots, stepped together at the physics rate."""
 
-    def __init__(self, num_envs: int, time_constant_s: float = spec.THRUSTER_TIME_CONSTANT_S,
-                 physics_dt_s: float = spec.PHYSICS_DT_S) -> None:
+    def __init__(
+        self,
+        num_envs: int,
+        time_constant_s: float = spec.THRUSTER_TIME_CONSTANT_S,
+        physics_dt_s: float = spec.PHYSICS_DT_S,
+    ) -> None:
         if not time_constant_s >= 0:
             raise ValueError(f"thruster time constant must be >= 0 s, got {time_constant_s}")
         self.num_envs = num_envs

@@ -14,7 +14,7 @@ import torch
 from rsl_rl.env import VecEnv
 from tensordict import TensorDict
 
-from apc_sim import robot_spec as spec
+from apc_common import robot_spec as spec
 from apc_sim.batched_env import BatchedAmphibiousEnv
 from apc_sim.env_config import EnvConfig
 from apc_sim.world_processes import Scenario
@@ -23,8 +23,14 @@ from apc_sim.world_processes import Scenario
 class AmphibiousVecEnv(VecEnv):
     """The batched env as rsl-rl expects it: tensors, dones, time-outs, episode logs."""
 
-    def __init__(self, num_envs: int, cfg: EnvConfig | None = None, seed: int = 0,
-                 nthread: int | None = None, scenario: Scenario | None = None) -> None:
+    def __init__(
+        self,
+        num_envs: int,
+        cfg: EnvConfig | None = None,
+        seed: int = 0,
+        nthread: int | None = None,
+        scenario: Scenario | None = None,
+    ) -> None:
         self.env = BatchedAmphibiousEnv(num_envs, cfg, seed=seed, nthread=nthread, scenario=scenario)
         self.cfg = self.env.cfg
         self.num_envs = num_envs
@@ -37,6 +43,7 @@ class AmphibiousVecEnv(VecEnv):
 
     @property
     def episode_length_buf(self) -> torch.Tensor:
+        """Policy steps elapsed in each env's episode (num_envs,), sharing memory with the env."""
         return torch.from_numpy(self.env.episode_step)
 
     @episode_length_buf.setter
@@ -45,11 +52,17 @@ class AmphibiousVecEnv(VecEnv):
         self.env.episode_step[:] = np.asarray(value.cpu().numpy(), dtype=np.int64) % self.max_episode_length
 
     def get_observations(self) -> TensorDict:
-        return TensorDict({"policy": torch.from_numpy(self.env.obs.copy()),
-                           "privileged": torch.from_numpy(self.env.privileged.copy())},
-                          batch_size=[self.num_envs])
+        """Copies of the current "policy" (N, 57) and "privileged" (N, 7) observation groups."""
+        return TensorDict(
+            {
+                "policy": torch.from_numpy(self.env.obs.copy()),
+                "privileged": torch.from_numpy(self.env.privileged.copy()),
+            },
+            batch_size=[self.num_envs],
+        )
 
     def step(self, actions: torch.Tensor) -> tuple[TensorDict, torch.Tensor, torch.Tensor, dict]:
+        """One policy step: (observations, scaled rewards, dones, extras with time-outs and the step's log)."""
         _, reward_total, terminated, truncated, info = self.env.step(actions.detach().cpu().numpy())
         done = terminated | truncated
         terms = info["reward_terms"]
@@ -75,8 +88,11 @@ class AmphibiousVecEnv(VecEnv):
 
     def get_state(self) -> dict:
         """The batched env's state plus the running episode sums behind the episode logs."""
-        return {"env": self.env.get_state(), "episode_sums": {k: v.copy() for k, v in self._episode_sums.items()},
-                "episode_tracking": self._episode_tracking.copy()}
+        return {
+            "env": self.env.get_state(),
+            "episode_sums": {k: v.copy() for k, v in self._episode_sums.items()},
+            "episode_tracking": self._episode_tracking.copy(),
+        }
 
     def set_task_config(self, cfg: EnvConfig) -> None:
         """:meth:`BatchedAmphibiousEnv.set_task_config` (a curriculum's next phase)."""
@@ -90,4 +106,5 @@ class AmphibiousVecEnv(VecEnv):
         self._episode_tracking = np.asarray(state["episode_tracking"], float).copy()
 
     def close(self) -> None:
+        """Stop the batched env's rollout thread pool."""
         self.env.close()

@@ -80,8 +80,9 @@ def equivalent_box_sizes(model: mujoco.MjModel, body_id: int) -> np.ndarray:
     return sizes
 
 
-def paper_fluid_wrench(sizes: np.ndarray, lin_vel: np.ndarray, ang_vel: np.ndarray,
-                       density: float, viscosity: float) -> tuple[np.ndarray, np.ndarray]:
+def paper_fluid_wrench(
+    sizes: np.ndarray, lin_vel: np.ndarray, ang_vel: np.ndarray, density: float, viscosity: float
+) -> tuple[np.ndarray, np.ndarray]:
     """Eqs. (11)-(12) of the paper in the body's inertia frame: (force [N], torque [N m])."""
     force = np.empty(3)
     torque = np.empty(3)
@@ -91,7 +92,5 @@ def paper_fluid_wrench(sizes: np.ndarray, lin_vel: np.ndarray, ang_vel: np.ndarr
         force[i] = -0.5 * density * sizes[j] * sizes[k] * abs(lin_vel[i]) * lin_vel[i]
         torque[i] = -density * sizes[i] * (sizes[j] ** 4 + sizes[k] ** 4) / 64.0 * abs(ang_vel[i]) * ang_vel[i]
     force += -3.0 * np.pi * viscosity * d * lin_vel
-    torque += -np.pi * viscosity * d ** 3 * ang_vel
+    torque += -np.pi * viscosity * d**3 * ang_vel
     return force, torque
-
-

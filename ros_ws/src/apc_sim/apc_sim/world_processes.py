@@ -10,7 +10,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from apc_sim import robot_spec as spec
+from apc_common import robot_spec as spec
 from apc_sim.env_config import EnvConfig
 
 
@@ -31,14 +31,21 @@ class Scenario:
     random_commands: bool = False
 
     def validate(self) -> None:
+        """Raise ValueError naming the first malformed disturbance, fault or command event."""
         for time_s, force in self.disturbances:
             if len(force) != 3 or not np.all(np.isfinite(force)) or not np.isfinite(time_s):
                 raise ValueError(f"scenario disturbance must be (time_s, (fx, fy, fz)), got {(time_s, force)}")
         for time_s, index, health in self.faults:
-            if (not np.isfinite(time_s) or not (0 <= index < spec.NUM_THRUSTERS) or int(index) != index
-                    or not (0.0 <= health <= 1.0)):
-                raise ValueError(f"scenario fault needs a finite time, an integer thruster index 0..3 and "
-                                 f"health in [0, 1], got {(time_s, index, health)}")
+            if (
+                not np.isfinite(time_s)
+                or not (0 <= index < spec.NUM_THRUSTERS)
+                or int(index) != index
+                or not (0.0 <= health <= 1.0)
+            ):
+                raise ValueError(
+                    f"scenario fault needs a finite time, an integer thruster index 0..3 and "
+                    f"health in [0, 1], got {(time_s, index, health)}"
+                )
         for time_s, command in self.commands:
             if len(command) != 4 or not np.all(np.isfinite(command)) or not np.isfinite(time_s):
                 raise ValueError(f"scenario command must be (time_s, (vx, vy, vz, yaw_rate)), got {(time_s, command)}")

@@ -10,21 +10,21 @@ A terminated episode scores 0 tracking for its remaining steps.
 from __future__ import annotations
 
 import dataclasses
-
 from pathlib import Path
 
 import numpy as np
 import torch
 from tensordict import TensorDict
 
-from apc_sim import observation, robot_spec as spec
-from apc_sim.batched_env import BatchedAmphibiousEnv
-from apc_sim.env_config import EnvConfig
-
+from apc_common import observation
+from apc_common import robot_spec as spec
+from apc_controller.controller_step import ControllerStep, StepResult
 from apc_controller.evaluation import metrics
 from apc_controller.learning.bundle import PolicyBundle, PolicyOutput
 from apc_controller.learning.config import TrainConfig
 from apc_controller.learning.runners import load_frozen_actor
+from apc_sim.batched_env import BatchedAmphibiousEnv
+from apc_sim.env_config import EnvConfig
 
 
 def _difference_ci95(a: np.ndarray, b: np.ndarray) -> tuple[float, float]:
@@ -46,6 +46,7 @@ class TeacherPolicy:
         self.actor = load_frozen_actor(cfg, Path(checkpoint))
 
     def controller(self, num_envs: int = 1) -> "TeacherController":
+        """A controller running the frozen actor (``num_envs`` is unused: the teacher keeps no state)."""
         return TeacherController(self.actor)
 
 
@@ -60,29 +61,57 @@ class TeacherController:
 
     @torch.no_grad()
     def step(self, obs: np.ndarray, privileged: np.ndarray) -> PolicyOutput:
-        td = TensorDict({"policy": torch.as_tensor(np.asarray(obs, np.float32)),
-                         "privileged": torch.as_tensor(np.asarray(privileged, np.float32))},
-                        batch_size=[len(obs)])
+        """Deterministic actions (N, 16) from observations (N, 57) and the true privileged vector (N, 7)."""
+        td = TensorDict(
+            {
+                "policy": torch.as_tensor(np.asarray(obs, np.float32)),
+                "privileged": torch.as_tensor(np.asarray(privileged, np.float32)),
+            },
+            batch_size=[len(obs)],
+        )
         return PolicyOutput(self.actor(td).numpy().astype(np.float64), None, None, None)
 
-
-def _step(controller, obs: np.ndarray, env: BatchedAmphibiousEnv) -> PolicyOutput:
-    """One controller step; a teacher (``needs_privileged``) also gets the env's true privileged vector."""
-    if getattr(controller, "needs_privileged", False):
-        return controller.step(obs, env.privileged)
-    return controller.step(obs)
+    def reset(self, env_mask: np.ndarray | None = None) -> None:
+        """Nothing to forget: the teacher reads the true privileged vector, it keeps no history."""
 
 
-def rollout(bundle: PolicyBundle | TeacherPolicy, cfg: EnvConfig, episodes: int, seed: int,
-            nthread: int | None = None, fault_schedule: list[tuple[int, int]] | None = None) -> dict[str, np.ndarray]:
+def _step(controller: ControllerStep, obs: np.ndarray, env: BatchedAmphibiousEnv) -> StepResult:
+    """One controller step on the env's observation (built by the same builder with the same previous
+    action); a teacher (``needs_privileged``) also gets the env's true privileged vector."""
+    if getattr(controller.stepper, "needs_privileged", False):
+        return controller.act(obs, env.privileged)
+    return controller.act(obs)
+
+
+def rollout(
+    bundle: PolicyBundle | TeacherPolicy,
+    cfg: EnvConfig,
+    episodes: int,
+    seed: int,
+    nthread: int | None = None,
+    fault_schedule: list[tuple[int, int]] | None = None,
+) -> dict[str, np.ndarray]:
     """Run one episode per env; returns time-major records. ``fault_schedule[e] = (step, thruster)``."""
     env = BatchedAmphibiousEnv(episodes, cfg, seed=seed, nthread=nthread)
-    controller = bundle.controller(episodes)
+    controller = ControllerStep(bundle, episodes)
     steps = cfg.episode_length_steps
-    rec = {name: np.zeros((steps, episodes) + shape) for name, shape in {
-        "lin_vel": (3,), "commands": (4,), "disturbance_world": (3,), "disturbance_body": (3,),
-        "force_estimate": (3,), "health_estimate": (spec.NUM_THRUSTERS,), "health_true": (spec.NUM_THRUSTERS,),
-        "thrust_feedback": (spec.NUM_THRUSTERS,), "r_vel": (), "r_ang": (), "r_total": (), "alive": ()}.items()}
+    rec = {
+        name: np.zeros((steps, episodes) + shape)
+        for name, shape in {
+            "lin_vel": (3,),
+            "commands": (4,),
+            "disturbance_world": (3,),
+            "disturbance_body": (3,),
+            "force_estimate": (3,),
+            "health_estimate": (spec.NUM_THRUSTERS,),
+            "health_true": (spec.NUM_THRUSTERS,),
+            "thrust_feedback": (spec.NUM_THRUSTERS,),
+            "r_vel": (),
+            "r_ang": (),
+            "r_total": (),
+            "alive": (),
+        }.items()
+    }
     alive = np.ones(episodes, dtype=bool)
     obs = env.obs
     try:
@@ -99,7 +128,7 @@ def rollout(bundle: PolicyBundle | TeacherPolicy, cfg: EnvConfig, episodes: int,
             if out.disturbance_force_body_n is not None:
                 rec["force_estimate"][t] = out.disturbance_force_body_n
                 rec["health_estimate"][t] = out.thruster_health
-            obs, _, terminated, truncated, info = env.step(out.actions)
+            obs, _, terminated, truncated, info = env.step(out.action)
             terms = info["reward_terms"]
             rec["lin_vel"][t] = info["base_lin_vel_mps"]
             rec["thrust_feedback"][t] = env.thrusters.feedback_n
@@ -112,23 +141,37 @@ def rollout(bundle: PolicyBundle | TeacherPolicy, cfg: EnvConfig, episodes: int,
     return rec
 
 
-def evaluate_tracking(bundle: PolicyBundle | TeacherPolicy, disturbance_n: float, episodes: int = 50, seed: int = 0,
-                      nthread: int | None = None, disturbance_application: str = "random_point") -> dict:
+def evaluate_tracking(
+    bundle: PolicyBundle | TeacherPolicy,
+    disturbance_n: float,
+    episodes: int = 50,
+    seed: int = 0,
+    nthread: int | None = None,
+    disturbance_application: str = "random_point",
+) -> dict:
     """Tracking metrics at one disturbance level; per-episode values for confidence intervals.
     ``disturbance_application`` "centre" (no torque) is a diagnostic; the protocol's is the default."""
-    cfg = dataclasses.replace(EnvConfig(), disturbance_max_n=disturbance_n, fault_probability=0.0,
-                              disturbance_application=disturbance_application)
+    cfg = dataclasses.replace(
+        EnvConfig(),
+        disturbance_max_n=disturbance_n,
+        fault_probability=0.0,
+        disturbance_application=disturbance_application,
+    )
     rec = rollout(bundle, cfg, episodes, seed, nthread)
     alive = rec["alive"].astype(bool)
     tracking = metrics.normalised_tracking(rec["r_vel"], rec["r_ang"]) * alive
     steady = metrics.steady_state_mask(rec["commands"], rec["disturbance_world"], spec.POLICY_DT_S) & alive
-    after_force_change = metrics.steady_state_mask(np.zeros_like(rec["commands"]), rec["disturbance_world"],
-                                                   spec.POLICY_DT_S) & alive
+    after_force_change = (
+        metrics.steady_state_mask(np.zeros_like(rec["commands"]), rec["disturbance_world"], spec.POLICY_DT_S) & alive
+    )
     per_episode_tracking = tracking.mean(0)
-    per_episode_rmse = np.array([metrics.velocity_rmse(rec["lin_vel"][:, e], rec["commands"][:, e, :3],
-                                                       steady[:, e]) for e in range(episodes)])
+    per_episode_rmse = np.array(
+        [metrics.velocity_rmse(rec["lin_vel"][:, e], rec["commands"][:, e, :3], steady[:, e]) for e in range(episodes)]
+    )
     result = {
-        "disturbance_n": disturbance_n, "episodes": episodes, "seed": seed,
+        "disturbance_n": disturbance_n,
+        "episodes": episodes,
+        "seed": seed,
         "disturbance_application": disturbance_application,
         "terminated_episodes": int((~alive[-1]).sum()),
         "tracking": metrics.mean_ci95(per_episode_tracking),
@@ -141,8 +184,9 @@ def evaluate_tracking(bundle: PolicyBundle | TeacherPolicy, disturbance_n: float
     }
     if bundle.predictor is not None:
         result["disturbance_mae_n"] = metrics.disturbance_mae(rec["force_estimate"], rec["disturbance_body"], alive)
-        result["disturbance_mae_settled_n"] = metrics.disturbance_mae(rec["force_estimate"], rec["disturbance_body"],
-                                                                      after_force_change)
+        result["disturbance_mae_settled_n"] = metrics.disturbance_mae(
+            rec["force_estimate"], rec["disturbance_body"], after_force_change
+        )
     return result
 
 
@@ -150,8 +194,9 @@ FAULT_WINDOW_STEPS = int(round(1.0 / spec.POLICY_DT_S))  # the 1 s identificatio
 THRUST_BANDS_N = ((0.0, 20.0), (20.0, 35.0), (35.0, None))  # None: no upper bound
 
 
-def evaluate_faults(bundle: PolicyBundle, episodes: int = 50, seed: int = 100, disturbance_n: float = 50.0,
-                    nthread: int | None = None) -> dict:
+def evaluate_faults(
+    bundle: PolicyBundle, episodes: int = 50, seed: int = 100, disturbance_n: float = 50.0, nthread: int | None = None
+) -> dict:
     """One thruster fails per episode at a random time in [5, 15] s; detection within 1 s."""
     if bundle.predictor is None:
         return {}
@@ -163,35 +208,48 @@ def evaluate_faults(bundle: PolicyBundle, episodes: int = 50, seed: int = 100, d
     runs = []
     for e in range(episodes):
         keep = alive[:, e]
-        runs.append(metrics.fault_detection(rec["health_estimate"][keep, e], rec["health_true"][keep, e],
-                                            spec.POLICY_DT_S))
+        runs.append(
+            metrics.fault_detection(rec["health_estimate"][keep, e], rec["health_true"][keep, e], spec.POLICY_DT_S)
+        )
     summary = metrics.summarise_fault_runs(runs)
     # A failure shows only through the force that goes missing: split by how hard the failed thruster
     # was working (its ESC feedback = the healthy-rotor thrust, mean |.| over the 1 s after the onset).
-    working_n = np.array([np.abs(rec["thrust_feedback"][step:step + FAULT_WINDOW_STEPS, e, thruster]).mean()
-                          for e, (step, thruster) in enumerate(schedule)])
+    working_n = np.array(
+        [
+            np.abs(rec["thrust_feedback"][step : step + FAULT_WINDOW_STEPS, e, thruster]).mean()
+            for e, (step, thruster) in enumerate(schedule)
+        ]
+    )
     failures = np.array([r["failures"] for r in runs])
     identified = np.array([r["identified"] for r in runs])
     summary["by_failed_thruster_thrust"] = []
     for low, high in THRUST_BANDS_N:
         band = (working_n >= low) & (working_n < (np.inf if high is None else high))
-        summary["by_failed_thruster_thrust"].append({"thrust_n": [low, high], "failures": int(failures[band].sum()),
-                                                     "identified": int(identified[band].sum())})
+        summary["by_failed_thruster_thrust"].append(
+            {"thrust_n": [low, high], "failures": int(failures[band].sum()), "identified": int(identified[band].sum())}
+        )
     summary["tracking_with_fault"] = metrics.mean_ci95(
-        (metrics.normalised_tracking(rec["r_vel"], rec["r_ang"]) * alive).mean(0))
+        (metrics.normalised_tracking(rec["r_vel"], rec["r_ang"]) * alive).mean(0)
+    )
     return summary
 
 
-SCENARIO_VX_MPS = 0.5  # issue 5's behaviour tests: forward command, and their bars below
+SCENARIO_VX_MPS = 0.5  # tests/ros/test_behaviour.py's forward command, and its bars below
 SCENARIO_VX_TOLERANCE_MPS = 0.1
 SCENARIO_PUSH_N = 50.0
 SCENARIO_PUSH_ERROR_BAR_N = 10.0
 
 
 # The held-push scenario along each axis: (body axis made horizontal, 0 = x, 1 = y; or 2 = world z, sign).
-# "push" is issue 5's test (+y); the others show whether an estimator is good along one axis only.
-PUSH_DIRECTIONS = {"push": (1, 1.0), "push_-y": (1, -1.0), "push_+x": (0, 1.0), "push_-x": (0, -1.0),
-                   "push_+z": (2, 1.0), "push_-z": (2, -1.0)}
+# "push" is tests/ros/test_behaviour.py's (+y); the others show whether an estimator is good along one axis only.
+PUSH_DIRECTIONS = {
+    "push": (1, 1.0),
+    "push_-y": (1, -1.0),
+    "push_+x": (0, 1.0),
+    "push_-x": (0, -1.0),
+    "push_+z": (2, 1.0),
+    "push_-z": (2, -1.0),
+}
 
 
 def _push_force_world_n(env: BatchedAmphibiousEnv, axis: int, sign: float) -> np.ndarray:
@@ -203,10 +261,16 @@ def _push_force_world_n(env: BatchedAmphibiousEnv, axis: int, sign: float) -> np
     return sign * SCENARIO_PUSH_N * direction / np.linalg.norm(direction, axis=1, keepdims=True)
 
 
-def evaluate_command_response(bundle: PolicyBundle | TeacherPolicy, commands: np.ndarray, episodes: int = 8,
-                              seed: int = 3000, duration_s: float = 10.0, settle_s: float = 5.0,
-                              push_world_n: tuple[float, float, float] | None = None,
-                              nthread: int | None = None) -> list[dict]:
+def evaluate_command_response(
+    bundle: PolicyBundle | TeacherPolicy,
+    commands: np.ndarray,
+    episodes: int = 8,
+    seed: int = 3000,
+    duration_s: float = 10.0,
+    settle_s: float = 5.0,
+    push_world_n: tuple[float, float, float] | None = None,
+    nthread: int | None = None,
+) -> list[dict]:
     """The steady response to held commands: what the aggregate tracking score hides (a dead zone, a
     drift when told to hold still, an axis ignored). Each row of ``commands`` (vx, vy, vz, yaw rate;
     body frame) is held from the reset for ``duration_s`` in ``episodes`` seeded episodes (noise and
@@ -219,12 +283,17 @@ def evaluate_command_response(bundle: PolicyBundle | TeacherPolicy, commands: np
     commands = np.atleast_2d(np.asarray(commands, dtype=float))
     if commands.shape[1] != 4 or not np.all(np.isfinite(commands)):
         raise ValueError(f"commands must be finite rows of (vx, vy, vz, yaw rate), got shape {commands.shape}")
-    cfg = dataclasses.replace(EnvConfig(), disturbance_max_n=0.0, fault_probability=0.0,
-                              command_resample_s=1000.0, episode_length_s=duration_s + 1.0)
+    cfg = dataclasses.replace(
+        EnvConfig(),
+        disturbance_max_n=0.0,
+        fault_probability=0.0,
+        command_resample_s=1000.0,
+        episode_length_s=duration_s + 1.0,
+    )
     count = len(commands) * episodes
     held = np.repeat(commands, episodes, axis=0)
     env = BatchedAmphibiousEnv(count, cfg, seed=seed, nthread=nthread)
-    controller = bundle.controller(count)
+    controller = ControllerStep(bundle, count)
     env.set_commands(held)
     if push_world_n is not None:
         env.set_disturbance(np.tile(np.asarray(push_world_n, float), (count, 1)))
@@ -233,7 +302,7 @@ def evaluate_command_response(bundle: PolicyBundle | TeacherPolicy, commands: np
     try:
         for t in range(int(round(duration_s / spec.POLICY_DT_S))):
             out = _step(controller, obs, env)
-            obs, _, terminated, _, info = env.step(out.actions)
+            obs, _, terminated, _, info = env.step(out.action)
             alive &= ~terminated
             if t * spec.POLICY_DT_S >= settle_s:
                 response[:, :3] += info["base_lin_vel_mps"]
@@ -249,15 +318,22 @@ def evaluate_command_response(bundle: PolicyBundle | TeacherPolicy, commands: np
         mean = response[episode][ok].mean(axis=0) if ok.any() else np.full(4, np.nan)
         speed_error = np.linalg.norm(response[episode][ok, :3] - command[:3], axis=1)
         linear_error = metrics.mean_ci95(speed_error) if ok.any() else (float("nan"), float("nan"))
-        rows.append({"command": command.tolist(), "response": mean.tolist(), "error": (mean - command).tolist(),
-                     "linear_error_mps": linear_error[0], "linear_error_ci95_mps": linear_error[1],
-                     "terminated": int((~ok).sum()), "episodes": episodes})
+        rows.append(
+            {
+                "command": command.tolist(),
+                "response": mean.tolist(),
+                "error": (mean - command).tolist(),
+                "linear_error_mps": linear_error[0],
+                "linear_error_ci95_mps": linear_error[1],
+                "terminated": int((~ok).sum()),
+                "episodes": episodes,
+            }
+        )
     return rows
 
 
-def evaluate_scenarios(bundle: PolicyBundle, episodes: int = 32, seed: int = 2000,
-                       nthread: int | None = None) -> dict:
-    """Issue 5's scripted ROS behaviour tests (tests/ros/test_behaviour.py) replayed over many seeded
+def evaluate_scenarios(bundle: PolicyBundle, episodes: int = 32, seed: int = 2000, nthread: int | None = None) -> dict:
+    """The scripted ROS behaviour tests (tests/ros/test_behaviour.py) replayed over many seeded
     episodes in the batched env (noise and thruster lag on, no random disturbances or faults), so a
     bundle's chance of passing those single runs is measured rather than sampled once:
 
@@ -269,8 +345,7 @@ def evaluate_scenarios(bundle: PolicyBundle, episodes: int = 32, seed: int = 200
       the simulator's watchdog gives), then a fresh controller (empty history); vx over 3.0-3.5 s after.
     Per scenario: mean ± 95 % half-width, the worst episode, and the fraction within the tests' bar.
     """
-    cfg = dataclasses.replace(EnvConfig(), disturbance_max_n=0.0, fault_probability=0.0,
-                              command_resample_s=1000.0)
+    cfg = dataclasses.replace(EnvConfig(), disturbance_max_n=0.0, fault_probability=0.0, command_resample_s=1000.0)
     steps = {"forward": 200, **{name: 250 for name in PUSH_DIRECTIONS}, "restart": 400}
     result = {}
     for name, length in steps.items():
@@ -278,7 +353,7 @@ def evaluate_scenarios(bundle: PolicyBundle, episodes: int = 32, seed: int = 200
         if push is not None and bundle.predictor is None:
             continue
         env = BatchedAmphibiousEnv(episodes, cfg, seed=seed, nthread=nthread)
-        controller = bundle.controller(episodes)
+        controller = ControllerStep(bundle, episodes)
         env.set_commands(np.tile([SCENARIO_VX_MPS, 0.0, 0.0, 0.0], (episodes, 1)))
         obs, samples = env.obs, []
         try:
@@ -290,8 +365,8 @@ def evaluate_scenarios(bundle: PolicyBundle, episodes: int = 32, seed: int = 200
                     if t == 199:
                         controller.reset()
                     continue
-                out = controller.step(obs)
-                obs, _, _, _, info = env.step(out.actions)
+                out = controller.act(obs)
+                obs, _, _, _, info = env.step(out.action)
                 if push is not None and 195 <= t < 205:
                     samples.append(np.linalg.norm(out.disturbance_force_body_n - env.disturbance_force_body_n, axis=1))
                 elif push is None and length - 50 <= t < length - 25:  # 3.0-3.5 s after the (re)start
@@ -304,17 +379,24 @@ def evaluate_scenarios(bundle: PolicyBundle, episodes: int = 32, seed: int = 200
         else:
             within = np.abs(per_episode - SCENARIO_VX_MPS) < SCENARIO_VX_TOLERANCE_MPS
             worst = float(per_episode[np.argmax(np.abs(per_episode - SCENARIO_VX_MPS))])
-        result[name] = {"mean": metrics.mean_ci95(per_episode), "worst": worst,
-                        "within_bar": float(within.mean()), "episodes": episodes}
+        result[name] = {
+            "mean": metrics.mean_ci95(per_episode),
+            "worst": worst,
+            "within_bar": float(within.mean()),
+            "episodes": episodes,
+        }
     return result
 
 
 def _paired(apc: dict, ppo: dict) -> bool:
     """Whether two tracking results ran the same seeded episodes (same commands and disturbances)."""
-    return (apc.get("seed") is not None and apc.get("seed") == ppo.get("seed")
-            and apc.get("disturbance_n") == ppo.get("disturbance_n")
-            and apc.get("disturbance_application", "random_point") == ppo.get("disturbance_application", "random_point")
-            and len(apc["per_episode_tracking"]) == len(ppo["per_episode_tracking"]))
+    return (
+        apc.get("seed") is not None
+        and apc.get("seed") == ppo.get("seed")
+        and apc.get("disturbance_n") == ppo.get("disturbance_n")
+        and apc.get("disturbance_application", "random_point") == ppo.get("disturbance_application", "random_point")
+        and len(apc["per_episode_tracking"]) == len(ppo["per_episode_tracking"])
+    )
 
 
 def compare(apc: dict, ppo: dict) -> dict:
@@ -335,5 +417,10 @@ def compare(apc: dict, ppo: dict) -> dict:
         d_track = _difference_ci95(a_track, p_track)
         d_rmse = _difference_ci95(a_rmse[np.isfinite(a_rmse)], p_rmse[np.isfinite(p_rmse)])
         method = "welch"
-    return {"tracking_diff": d_track, "rmse_diff": d_rmse, "method": method,
-            "apc_better_tracking": d_track[0] > d_track[1], "apc_better_rmse": -d_rmse[0] > d_rmse[1]}
+    return {
+        "tracking_diff": d_track,
+        "rmse_diff": d_rmse,
+        "method": method,
+        "apc_better_tracking": d_track[0] > d_track[1],
+        "apc_better_rmse": -d_rmse[0] > d_rmse[1],
+    }

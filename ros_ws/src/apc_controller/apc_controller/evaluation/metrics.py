@@ -1,4 +1,4 @@
-"""Metrics of the paper and the issue, on plain arrays (time along axis 0).
+"""Metrics of the paper and of this project's evaluation, on plain arrays (time along axis 0).
 
 Used by the batched-env evaluation and by the ROS run report, so both compute the same numbers.
 """
@@ -9,16 +9,47 @@ import math
 
 import numpy as np
 
-from apc_sim.reward import normalised_tracking  # the one definition: (r_vel + r_ang) / 4
-from apc_sim.reward import velocity_terms_per_axis
+from apc_sim.reward import (
+    normalised_tracking,  # the one definition: (r_vel + r_ang) / 4
+    velocity_terms_per_axis,
+)
 
 FAULT_THRESHOLD = 0.5
 
 
 # Student-t 0.975 quantiles by degrees of freedom 1..29 (index = dof; no scipy here); 1.96 beyond.
-T_975_BY_DOF = (math.nan, 12.706, 4.303, 3.182, 2.776, 2.571, 2.447, 2.365, 2.306, 2.262, 2.228, 2.201, 2.179,
-                2.160, 2.145, 2.131, 2.120, 2.110, 2.101, 2.093, 2.086, 2.080, 2.074, 2.069, 2.064, 2.060,
-                2.056, 2.052, 2.048, 2.045)
+T_975_BY_DOF = (
+    math.nan,
+    12.706,
+    4.303,
+    3.182,
+    2.776,
+    2.571,
+    2.447,
+    2.365,
+    2.306,
+    2.262,
+    2.228,
+    2.201,
+    2.179,
+    2.160,
+    2.145,
+    2.131,
+    2.120,
+    2.110,
+    2.101,
+    2.093,
+    2.086,
+    2.080,
+    2.074,
+    2.069,
+    2.064,
+    2.060,
+    2.056,
+    2.052,
+    2.048,
+    2.045,
+)
 
 
 def mean_ci95(values: np.ndarray) -> tuple[float, float]:
@@ -61,8 +92,9 @@ def velocity_rmse(lin_vel_mps: np.ndarray, commanded_mps: np.ndarray, mask: np.n
     return float(np.sqrt(error_sq.mean())) if error_sq.size else math.nan
 
 
-def command_following(lin_vel_mps: np.ndarray, commanded_mps: np.ndarray,
-                      mask: np.ndarray | None = None) -> dict[str, list[float]]:
+def command_following(
+    lin_vel_mps: np.ndarray, commanded_mps: np.ndarray, mask: np.ndarray | None = None
+) -> dict[str, list[float]]:
     """Per body axis x, y, z over masked samples: ``gain`` = least-squares slope of achieved over
     commanded velocity through the origin (1 follows the command, 0 ignores it) and ``rmse_mps``.
     A diagnostic: a low gain on one axis shows a command the policy never learned to follow."""
@@ -72,7 +104,7 @@ def command_following(lin_vel_mps: np.ndarray, commanded_mps: np.ndarray,
     achieved, commanded = achieved.reshape(-1, 3), commanded.reshape(-1, 3)
     if not achieved.size:
         return {"gain": [math.nan] * 3, "rmse_mps": [math.nan] * 3}
-    power = (commanded ** 2).sum(0)
+    power = (commanded**2).sum(0)
     gain = np.where(power > 0, (achieved * commanded).sum(0) / np.where(power > 0, power, 1.0), math.nan)
     rmse = np.sqrt(((achieved - commanded) ** 2).mean(0))
     return {"gain": gain.tolist(), "rmse_mps": rmse.tolist()}
@@ -81,8 +113,9 @@ def command_following(lin_vel_mps: np.ndarray, commanded_mps: np.ndarray,
 TRACKING_TERMS = ("vx", "vy", "vz", "yaw_rate")
 
 
-def tracking_deficit(lin_vel_mps: np.ndarray, commands: np.ndarray, r_ang: np.ndarray,
-                     alive: np.ndarray) -> dict[str, float]:
+def tracking_deficit(
+    lin_vel_mps: np.ndarray, commands: np.ndarray, r_ang: np.ndarray, alive: np.ndarray
+) -> dict[str, float]:
     """Where the normalised tracking reward is lost: 1 - mean(alive x tracking) split into the share of
     each summand of (r_vel + r_ang) / 4 (vx, vy, vz, yaw_rate) over live samples and ``terminated`` (the
     samples after a termination, which score 0). The five shares sum to 1 - mean tracking."""
@@ -102,8 +135,13 @@ def disturbance_mae(estimate_n: np.ndarray, true_n: np.ndarray, mask: np.ndarray
     return float(error.mean()) if error.size else math.nan
 
 
-def fault_detection(health_estimate: np.ndarray, health_true: np.ndarray, dt_s: float,
-                    window_s: float = 1.0, threshold: float = FAULT_THRESHOLD) -> dict:
+def fault_detection(
+    health_estimate: np.ndarray,
+    health_true: np.ndarray,
+    dt_s: float,
+    window_s: float = 1.0,
+    threshold: float = FAULT_THRESHOLD,
+) -> dict:
     """Thruster-fault detection of one run: arrays (T, 4) of estimated and true health.
 
     A failure (true health drops below ``threshold``) is identified when, within ``window_s``, the failed
@@ -146,12 +184,25 @@ def summarise_fault_runs(runs: list[dict]) -> dict:
     failures = sum(r["failures"] for r in runs)
     identified = sum(r["identified"] for r in runs)
     delays = [d for r in runs for d in r["delays_s"]]
-    return {"failures": failures, "identified": identified,
-            "identified_fraction": identified / failures if failures else math.nan,
-            "identified_fraction_ci95": wilson_ci95(identified, failures),
-            "median_delay_s": float(np.median(delays)) if delays else math.nan,
-            "false_alarm_rate": float(np.mean([r["false_alarm_rate"] for r in runs])) if runs else math.nan}
+    return {
+        "failures": failures,
+        "identified": identified,
+        "identified_fraction": identified / failures if failures else math.nan,
+        "identified_fraction_ci95": wilson_ci95(identified, failures),
+        "median_delay_s": float(np.median(delays)) if delays else math.nan,
+        "false_alarm_rate": float(np.mean([r["false_alarm_rate"] for r in runs])) if runs else math.nan,
+    }
 
 
-__all__ = ["normalised_tracking", "mean_ci95", "steady_state_mask", "velocity_rmse", "command_following",
-           "tracking_deficit", "disturbance_mae", "fault_detection", "wilson_ci95", "summarise_fault_runs"]
+__all__ = [
+    "normalised_tracking",
+    "mean_ci95",
+    "steady_state_mask",
+    "velocity_rmse",
+    "command_following",
+    "tracking_deficit",
+    "disturbance_mae",
+    "fault_detection",
+    "wilson_ci95",
+    "summarise_fault_runs",
+]

@@ -7,12 +7,10 @@ from pathlib import Path
 
 import numpy as np
 
-from apc_sim import robot_spec as spec
-from apc_sim.observation import quat_wxyz_to_rotmat
-from apc_sim.reward import tracking_terms
-
+from apc_common import robot_spec as spec
 from apc_controller.bags import read_bag
 from apc_controller.evaluation import metrics
+from apc_sim.reward import tracking_terms
 
 
 def _stamp(msg) -> float:
@@ -27,8 +25,21 @@ def load_run(bag: Path, start_time_s: float | None = None) -> dict[str, np.ndarr
         if topic == "/odom":
             t = msg.twist.twist
             q = msg.pose.pose.orientation
-            odom.append((_stamp(msg), t.linear.x, t.linear.y, t.linear.z, t.angular.x, t.angular.y, t.angular.z,
-                         q.w, q.x, q.y, q.z))
+            odom.append(
+                (
+                    _stamp(msg),
+                    t.linear.x,
+                    t.linear.y,
+                    t.linear.z,
+                    t.angular.x,
+                    t.angular.y,
+                    t.angular.z,
+                    q.w,
+                    q.x,
+                    q.y,
+                    q.z,
+                )
+            )
         elif topic == "/cmd_vel":
             cmd.append((log_ns * 1e-9, msg.linear.x, msg.linear.y, msg.linear.z, msg.angular.z))
         elif topic == "/sim/ground_truth":
@@ -57,10 +68,18 @@ def load_run(bag: Path, start_time_s: float | None = None) -> dict[str, np.ndarr
         return out
 
     truth_held = hold(truth, 7)
-    return {"time_s": t, "lin_vel": odom[:, 1:4], "ang_vel": odom[:, 4:7], "quat": odom[:, 7:11],
-            "commands": hold(cmd, 4), "force_true_world": truth_held[:, :3], "health_true": truth_held[:, 3:],
-            "has_estimate": bool(estimate), "force_estimate_world": hold(estimate, 7)[:, :3],
-            "health_estimate": hold(estimate, 7)[:, 3:] if estimate else np.ones((t.size, 4))}
+    return {
+        "time_s": t,
+        "lin_vel": odom[:, 1:4],
+        "ang_vel": odom[:, 4:7],
+        "quat": odom[:, 7:11],
+        "commands": hold(cmd, 4),
+        "force_true_world": truth_held[:, :3],
+        "health_true": truth_held[:, 3:],
+        "has_estimate": bool(estimate),
+        "force_estimate_world": hold(estimate, 7)[:, :3],
+        "health_estimate": hold(estimate, 7)[:, 3:] if estimate else np.ones((t.size, 4)),
+    }
 
 
 def compute_metrics(run: dict) -> dict:
@@ -68,13 +87,17 @@ def compute_metrics(run: dict) -> dict:
     r_vel, r_ang = tracking_terms(run["lin_vel"], run["ang_vel"], run["commands"])
     commands, force = run["commands"][:, None], run["force_true_world"][:, None]
     steady = metrics.steady_state_mask(commands, force, spec.POLICY_DT_S)[:, 0]
-    result = {"duration_s": float(run["time_s"][-1] - run["time_s"][0]), "samples": int(run["time_s"].size),
-              "tracking": float(metrics.normalised_tracking(r_vel, r_ang).mean()),
-              "velocity_rmse_steady_mps": metrics.velocity_rmse(run["lin_vel"], run["commands"][:, :3], steady)}
+    result = {
+        "duration_s": float(run["time_s"][-1] - run["time_s"][0]),
+        "samples": int(run["time_s"].size),
+        "tracking": float(metrics.normalised_tracking(r_vel, r_ang).mean()),
+        "velocity_rmse_steady_mps": metrics.velocity_rmse(run["lin_vel"], run["commands"][:, :3], steady),
+    }
     if run["has_estimate"]:
         settled = metrics.steady_state_mask(np.zeros_like(commands), force, spec.POLICY_DT_S)[:, 0]
-        result["disturbance_mae_settled_n"] = metrics.disturbance_mae(run["force_estimate_world"],
-                                                                      run["force_true_world"], settled)
+        result["disturbance_mae_settled_n"] = metrics.disturbance_mae(
+            run["force_estimate_world"], run["force_true_world"], settled
+        )
         faults = metrics.fault_detection(run["health_estimate"], run["health_true"], spec.POLICY_DT_S)
         result["fault_detection"] = faults
     return result
@@ -120,18 +143,29 @@ def write_report(bag: Path, out_dir: Path, title: str = "APC mission", start_tim
     fig.tight_layout()
     fig.savefig(out_dir / "plot.png", dpi=90)
     plt.close(fig)
-    lines = [f"# {title}", "", f"Bag: `{bag}`", "", "| metric | value |", "|---|---|",
-             f"| duration [s] | {result['duration_s']:.1f} |"]
+    lines = [
+        f"# {title}",
+        "",
+        f"Bag: `{bag}`",
+        "",
+        "| metric | value |",
+        "|---|---|",
+        f"| duration [s] | {result['duration_s']:.1f} |",
+    ]
     if start_time_s is not None:
         lines.append(f"| mission start (sim time of the reset) [s] | {start_time_s:.2f} |")
-    lines += [f"| normalised tracking (r_vel + r_ang) / 4 | {result['tracking']:.3f} |",
-              f"| steady-state velocity RMSE [m/s] | {result['velocity_rmse_steady_mps']:.3f} |"]
+    lines += [
+        f"| normalised tracking (r_vel + r_ang) / 4 | {result['tracking']:.3f} |",
+        f"| steady-state velocity RMSE [m/s] | {result['velocity_rmse_steady_mps']:.3f} |",
+    ]
     if "disturbance_mae_settled_n" in result:
         faults = result["fault_detection"]
-        lines += [f"| disturbance estimate MAE, settled [N] | {result['disturbance_mae_settled_n']:.2f} |",
-                  f"| thruster failures identified within 1 s | {faults['identified']} / {faults['failures']} "
-                  f"(delays {', '.join(f'{d:.2f} s' for d in faults['delays_s']) or '-'}) |",
-                  f"| false-alarm fraction of healthy thruster-time | {faults['false_alarm_rate']:.3f} |"]
+        lines += [
+            f"| disturbance estimate MAE, settled [N] | {result['disturbance_mae_settled_n']:.2f} |",
+            f"| thruster failures identified within 1 s | {faults['identified']} / {faults['failures']} "
+            f"(delays {', '.join(f'{d:.2f} s' for d in faults['delays_s']) or '-'}) |",
+            f"| false-alarm fraction of healthy thruster-time | {faults['false_alarm_rate']:.3f} |",
+        ]
     lines += ["", "![run](plot.png)", ""]
     (out_dir / "report.md").write_text("\n".join(lines))
     return result

@@ -20,9 +20,8 @@ from safetensors import SafetensorError
 from safetensors.torch import load_file, save_file
 from tensordict import TensorDict
 
-from apc_sim import robot_spec as spec
-from apc_sim.observation import HISTORY_LENGTH, OBS_BLOCKS, OBS_DIM, PRIVILEGED_DIM, split_privileged
-
+from apc_common import robot_spec as spec
+from apc_common.observation import HISTORY_LENGTH, OBS_BLOCKS, OBS_DIM, PRIVILEGED_DIM, split_privileged
 from apc_controller.learning.history import ObservationHistory
 from apc_controller.learning.models import APCActor, Predictor, StudentEncoder
 
@@ -38,18 +37,26 @@ class BundleError(ValueError):
 def interface_signature() -> dict:
     """What a policy depends on in this code: observation layout, action scaling, history length, and
     the robot it acts on (nominal pose, thrust limits, where the thrusters point)."""
-    return {"obs_blocks": [list(block) for block in OBS_BLOCKS], "obs_dim": OBS_DIM,
-            "privileged_dim": PRIVILEGED_DIM, "history_length": HISTORY_LENGTH,
-            "joint_names": list(spec.JOINT_NAMES), "thruster_names": list(spec.THRUSTER_NAMES),
-            "thrust_action_scale_n": spec.THRUST_ACTION_SCALE_N,
-            "joint_action_scale_rad": spec.JOINT_ACTION_SCALE_RAD,
-            "nominal_joint_pos_rad": spec.NOMINAL_JOINT_POS_RAD.tolist(), "policy_dt_s": spec.POLICY_DT_S,
-            "thrust_limits_n": [spec.THRUST_MIN_N, spec.THRUST_MAX_N],
-            "thruster_geometry": {"cant_outward_rad": spec.THRUSTER_CANT_OUTWARD_RAD,
-                                  "pitch_down_rad": spec.THRUSTER_PITCH_DOWN_RAD,
-                                  "pitch_signs": list(spec.THRUSTER_PITCH_SIGNS),
-                                  "mount_along_thigh_m": spec.THRUSTER_MOUNT_ALONG_THIGH_M,
-                                  "mount_outboard_m": spec.THRUSTER_MOUNT_OUTBOARD_M}}
+    return {
+        "obs_blocks": [list(block) for block in OBS_BLOCKS],
+        "obs_dim": OBS_DIM,
+        "privileged_dim": PRIVILEGED_DIM,
+        "history_length": HISTORY_LENGTH,
+        "joint_names": list(spec.JOINT_NAMES),
+        "thruster_names": list(spec.THRUSTER_NAMES),
+        "thrust_action_scale_n": spec.THRUST_ACTION_SCALE_N,
+        "joint_action_scale_rad": spec.JOINT_ACTION_SCALE_RAD,
+        "nominal_joint_pos_rad": spec.NOMINAL_JOINT_POS_RAD.tolist(),
+        "policy_dt_s": spec.POLICY_DT_S,
+        "thrust_limits_n": [spec.THRUST_MIN_N, spec.THRUST_MAX_N],
+        "thruster_geometry": {
+            "cant_outward_rad": spec.THRUSTER_CANT_OUTWARD_RAD,
+            "pitch_down_rad": spec.THRUSTER_PITCH_DOWN_RAD,
+            "pitch_signs": list(spec.THRUSTER_PITCH_SIGNS),
+            "mount_along_thigh_m": spec.THRUSTER_MOUNT_ALONG_THIGH_M,
+            "mount_outboard_m": spec.THRUSTER_MOUNT_OUTBOARD_M,
+        },
+    }
 
 
 def interface_differences(recorded: object) -> list[str]:
@@ -66,13 +73,19 @@ def _sha256(path: Path) -> str:
 
 def dummy_observations() -> TensorDict:
     """A one-env observation TensorDict of zeros: what building an actor needs (shapes only)."""
-    return TensorDict({"policy": torch.zeros(1, OBS_DIM), "privileged": torch.zeros(1, PRIVILEGED_DIM)},
-                      batch_size=[1])
+    return TensorDict({"policy": torch.zeros(1, OBS_DIM), "privileged": torch.zeros(1, PRIVILEGED_DIM)}, batch_size=[1])
 
 
-def export_bundle(out_dir: Path, actor: APCActor, runner_cfg: dict, kind: str, latent_dim: int,
-                  student: StudentEncoder | None = None, predictor: Predictor | None = None,
-                  record: dict | None = None) -> Path:
+def export_bundle(
+    out_dir: Path,
+    actor: APCActor,
+    runner_cfg: dict,
+    kind: str,
+    latent_dim: int,
+    student: StudentEncoder | None = None,
+    predictor: Predictor | None = None,
+    record: dict | None = None,
+) -> Path:
     """Write a bundle directory; returns its path."""
     out_dir.mkdir(parents=True, exist_ok=True)
     tensors = {f"actor.{k}": v.detach().contiguous().clone() for k, v in actor.state_dict().items()}
@@ -83,11 +96,17 @@ def export_bundle(out_dir: Path, actor: APCActor, runner_cfg: dict, kind: str, l
     weights = out_dir / WEIGHTS_FILE
     save_file(tensors, str(weights))
     manifest = {
-        "format": BUNDLE_FORMAT, "kind": kind, "latent_dim": latent_dim,
-        "has_student": student is not None, "has_predictor": predictor is not None,
+        "format": BUNDLE_FORMAT,
+        "kind": kind,
+        "latent_dim": latent_dim,
+        "has_student": student is not None,
+        "has_predictor": predictor is not None,
         **({"student_cfg": student.architecture()} if student is not None else {}),
-        "actor_cfg": runner_cfg["actor"], "obs_groups": runner_cfg["obs_groups"],
-        "interface": interface_signature(), "weights_sha256": _sha256(weights), **(record or {}),
+        "actor_cfg": runner_cfg["actor"],
+        "obs_groups": runner_cfg["obs_groups"],
+        "interface": interface_signature(),
+        "weights_sha256": _sha256(weights),
+        **(record or {}),
     }
     (out_dir / MANIFEST_FILE).write_text(json.dumps(manifest, indent=1, default=str))
     return out_dir
@@ -104,6 +123,8 @@ def _student_architecture(manifest: dict, path: Path) -> dict:
 
 @dataclass
 class PolicyOutput:
+    """One controller step's output: actions plus, when the bundle has them, latent and predictions."""
+
     actions: np.ndarray  # (N, 16) policy units (see robot_spec.action_to_commands)
     latent: np.ndarray | None  # (N, latent_dim) the student's z'
     disturbance_force_body_n: np.ndarray | None  # (N, 3) predicted, body frame
@@ -128,9 +149,11 @@ class PolicyBundle:
             raise BundleError(f"policy bundle {path}: weights do not match the manifest's SHA-256 (tampered?)")
         differences = interface_differences(manifest.get("interface"))
         if differences:
-            raise BundleError(f"policy bundle {path} was trained for a different observation/action "
-                              f"interface or robot than this code's (differs in: {', '.join(differences)}); "
-                              f"retrain or use a matching version")
+            raise BundleError(
+                f"policy bundle {path} was trained for a different observation/action "
+                f"interface or robot than this code's (differs in: {', '.join(differences)}); "
+                f"retrain or use a matching version"
+            )
         try:
             tensors = load_file(str(weights_path))
         except (SafetensorError, OSError) as error:
@@ -138,8 +161,13 @@ class PolicyBundle:
         self.path, self.manifest = path, manifest
         self.kind, self.latent_dim = manifest["kind"], int(manifest["latent_dim"])
         try:
-            self.actor = APCActor(dummy_observations(), manifest["obs_groups"], "actor", spec.NUM_ACTIONS,
-                                  **{k: v for k, v in manifest["actor_cfg"].items() if k != "class_name"})
+            self.actor = APCActor(
+                dummy_observations(),
+                manifest["obs_groups"],
+                "actor",
+                spec.NUM_ACTIONS,
+                **{k: v for k, v in manifest["actor_cfg"].items() if k != "class_name"},
+            )
             self.actor.load_state_dict(self._part(tensors, "actor"), strict=True)
             self.student = self.predictor = None
             if manifest["has_student"]:
@@ -149,7 +177,9 @@ class PolicyBundle:
                 self.predictor = Predictor(self.latent_dim)
                 self.predictor.load_state_dict(self._part(tensors, "predictor"), strict=True)
         except (RuntimeError, KeyError, TypeError) as error:
-            raise BundleError(f"policy bundle {path}: weights do not fit the declared architecture ({error})") from error
+            raise BundleError(
+                f"policy bundle {path}: weights do not fit the declared architecture ({error})"
+            ) from error
         if self.latent_dim and self.student is None:
             raise BundleError(f"policy bundle {path}: an APC policy needs a student encoder")
         for module in (self.actor, self.student, self.predictor):
@@ -158,9 +188,10 @@ class PolicyBundle:
 
     @staticmethod
     def _part(tensors: dict, prefix: str) -> dict:
-        return {k[len(prefix) + 1:]: v for k, v in tensors.items() if k.startswith(prefix + ".")}
+        return {k[len(prefix) + 1 :]: v for k, v in tensors.items() if k.startswith(prefix + ".")}
 
     def controller(self, num_envs: int = 1) -> "BundleController":
+        """A fresh stateful controller for ``num_envs`` parallel observation streams."""
         return BundleController(self, num_envs)
 
 
@@ -178,10 +209,11 @@ class BundleController:
 
     @torch.no_grad()
     def step(self, obs: np.ndarray) -> PolicyOutput:
-        """One 50 Hz step on observations (N, 57) from :func:`apc_sim.observation.build_observation`."""
+        """One 50 Hz step on observations (N, 57) from :func:`apc_common.observation.build_observation`."""
         obs_t = torch.as_tensor(np.asarray(obs, np.float32)).reshape(-1, OBS_DIM)
-        td = TensorDict({"policy": obs_t, "privileged": self._privileged_placeholder[: obs_t.shape[0]]},
-                        batch_size=[obs_t.shape[0]])
+        td = TensorDict(
+            {"policy": obs_t, "privileged": self._privileged_placeholder[: obs_t.shape[0]]}, batch_size=[obs_t.shape[0]]
+        )
         actor, latent, force, health = self.bundle.actor, None, None, None
         if self.bundle.student is not None:
             window = self.history.push(actor.normalised_observation(td))

@@ -19,9 +19,7 @@ class Stage1Config:
     """Teacher encoder + policy by PPO."""
 
     num_envs: int = 256
-    # A cap: 3000 iterations took 21.4-28.3 min alone (MuJoCo on 2 threads, torch on 1) and 31.9 min
-    # beside a second single-threaded training on this 2-core machine; 5000 took 33.4 and 34.2 min alone
-    # (seeds 2 and 1; policies/README.md).
+    # A cap above the ~34 min that 5000 iterations take alone on 2 cores (docs/findings.md).
     wall_time_min: float = 55.0  # training stops at this budget or at max_iterations
     max_iterations: int = 5000
     chunk_iterations: int = 10  # progress/checkpoint granularity
@@ -29,10 +27,8 @@ class Stage1Config:
     # A last phase under other EnvConfig fields (a curriculum's end): from this iteration on, training
     # runs with env_overrides updated by final_phase_env_overrides, the running episodes carried over
     # (BatchedAmphibiousEnv.set_task_config). None = one phase. The default: 3000 iterations on Table
-    # I's commands, then 2000 with a fifth of the resampled commands "hold station" (all zero). Measured
-    # on apc32's seed 1 (teacher on the true p, policies/README.md, eleventh session): told to hold still
-    # it drifts at 0.15 instead of 0.24 m/s, tracks +0.011 / +0.009 better at 0 / 50 N (paired), and
-    # answers 0.5 m/s with 0.51 (a 20 % mix from the start: 0.64, not shipped).
+    # I's commands, then 2000 with a fifth of the resampled commands "hold station" (all zero), so that
+    # the policy holds still when told to without overshooting forward commands (docs/findings.md).
     final_phase_from_iteration: int | None = 3000
     final_phase_env_overrides: dict = field(default_factory=lambda: {"zero_command_probability": 0.2})
     runner: dict = field(default_factory=dict)
@@ -42,26 +38,19 @@ class Stage1Config:
 class Stage2Config:
     """Student encoder + predictor, eqs. (4)-(5), policy and teacher frozen.
 
-    "The old apc32" in the comments below: the 3000-iteration actor shipped until 2026-12-17, on which
-    the stage-2 settings were measured."""
+    The measurements behind these defaults are in docs/findings.md (stage 2)."""
 
     num_envs: int = 256
     wall_time_min: float = 75.0  # a cap: the run is max_iterations long (the learning-rate schedule's length)
-    # 1300 x 256 envs x 24 steps = 8.0 M samples. Alone with two torch threads on this 2-core machine
-    # the default (larger) student runs at 48-59 it/min (1300 iterations in 24.8 min in the twelfth
-    # session's whole-pipeline run, 59.0 min with its stage 1; on one thread 39.6 it/min). Beside a
-    # second single-threaded training 1300 took 34-53 min (policies/README.md).
+    # 1300 x 256 envs x 24 steps = 8.0 M samples, about 25 min alone on 2 cores with two torch threads.
     max_iterations: int = 1300
     steps_per_iteration: int = 24
     epochs: int = 2
-    # 12 mini-batches of 512: three times the optimiser steps of 4 x 1536 at the same cost per sample
-    # (8 min on the old apc32 teacher: force MAE 8.1 N vs 8.8 N at 50 N; policies/README.md).
+    # 12 mini-batches of 512: three times the optimiser steps of 4 x 1536 at the same cost per sample.
     mini_batches: int = 12
     learning_rate: float = 1e-3
     # Cosine decay of both optimisers' learning rate from learning_rate to this at max_iterations (by
-    # iteration: reproducible; set max_iterations to what the budget allows; None = constant). Measured on
-    # the old apc32 teacher, 1300 iterations each (policies/README.md): constant 1e-3 gave a force
-    # MAE of 8.42 N at 50 N; decay to 1e-5 6.48-6.78 N (two seeds), to 1e-4 6.93 N.
+    # iteration: reproducible; set max_iterations to what the budget allows; None = constant).
     learning_rate_final: float | None = 1e-5
     alpha: float = 0.2
     beta: float = 0.2
@@ -70,36 +59,34 @@ class Stage2Config:
     seed: int | None = None  # stage 2's own seed (student init, env); None = the configuration's seed + 1
     # DAgger-style aggregation: mini-batches are drawn from the samples of the last this-many
     # iterations (1 = only the batch just collected). Same number of gradient steps either way.
-    # Measured on the old apc32 actor, 1300 iterations each (policies/README.md): 1: force MAE
-    # 6.56 N at 50 N, 69 % of failures identified; 4: 6.27 N, 74 %; 8: 6.33 N, 71 % and a held
-    # lateral push estimated 10.7 N off (4: 7.8 N).
     replay_iterations: int = 4
     # The student's size. The paper's: Conv1d channels (32, 32) and a single Linear from the flattened
     # features to z' (student_channels=[32, 32], student_head_hidden_dims=[]). The default is wider
-    # (64, 64) with one hidden ELU layer of 128 in the head. Measured on the old apc32 actor, 1300
-    # iterations each, stage-2 seed 2 (policies/README.md, sixth session): the paper's student 6.27 N force
-    # MAE at 50 N and 74 % of failures identified within 1 s; (32, 32) + [128] 4.43 N and 87 %;
-    # (64, 64) + [128] 3.98 N and 91 % (a second seed 3.98 N, 89 %), at 45.6 instead of 55.9 iterations/min
-    # alone with 2 threads (1300 iterations: 28.5 instead of 23.3 min).
+    # (64, 64) with one hidden ELU layer of 128 in the head: it estimates the force and finds failures
+    # markedly better for about 20 % more stage-2 time.
     student_channels: list = field(default_factory=lambda: [64, 64])
     student_head_hidden_dims: list = field(default_factory=lambda: [128])
     # More faults while the student learns to see them (evaluation keeps the paper's 1 %), with onsets
     # at any step rather than only together with a new disturbance at the 4 s period boundary (in the
     # evaluation and on the ROS stack a thruster fails at an arbitrary time), and faults that recover
     # (mean 4 s): about 2.7x the onsets of permanent faults at 0.12 for less failed thruster-time.
-    # Measured on the old apc32 teacher, 13 min each (policies/README.md): permanent 0.12: 62.5 % of
-    # failures identified, 9.05 N; 0.3 + recovery 1.0: 65.5 %, 8.63 N; 0.4 + recovery 1.0: 63.0 %, 9.17 N.
     # Disturbances up to 65 N per axis (stage 1 and the evaluation: 50 N): an L1 estimate shrinks
-    # towards the inside of the training box, so a 50 N push on one axis sat at its edge; with the box
-    # at 50 N the decayed students missed a held 50 N lateral push by 10.7-15.8 N (issue 5's bar:
-    # 10 N), at 65 N by 7.0 N, with the lowest mean error over six axis pushes (7.1 N; policies/README.md).
-    env_overrides: dict = field(default_factory=lambda: {"fault_probability": 0.3, "fault_onset": "any_step",
-                                                         "fault_recovery_probability": 1.0,
-                                                         "disturbance_max_n": 65.0})
+    # towards the inside of the training box, so with the box at 50 N a held 50 N push on one axis
+    # sits at its edge and is underestimated.
+    env_overrides: dict = field(
+        default_factory=lambda: {
+            "fault_probability": 0.3,
+            "fault_onset": "any_step",
+            "fault_recovery_probability": 1.0,
+            "disturbance_max_n": 65.0,
+        }
+    )
 
 
 @dataclass
 class TrainConfig:
+    """One named training recipe: the kind of policy, its latent size, seed and both stages."""
+
     name: str
     kind: str  # "apc" (teacher/student/predictor) or "ppo" (domain randomisation only)
     latent_dim: int
@@ -109,6 +96,7 @@ class TrainConfig:
     teacher_from: str | None = None  # reuse another config's stage-1 result (w/o Re)
 
     def to_dict(self) -> dict:
+        """Plain data for the manifest."""
         return asdict(self)
 
 
@@ -117,21 +105,33 @@ def _runner_cfg(latent_dim: int, policy_hidden: tuple[int, ...] = (32, 32)) -> d
         "num_steps_per_env": 24,
         "save_interval": 50,
         "check_for_nan": True,
-        "obs_groups": {"actor": ["policy", "privileged"] if latent_dim else ["policy"],
-                       "critic": ["policy", "privileged"]},
+        "obs_groups": {
+            "actor": ["policy", "privileged"] if latent_dim else ["policy"],
+            "critic": ["policy", "privileged"],
+        },
         "actor": {
             "class_name": "apc_controller.learning.models:APCActor",
-            "hidden_dims": list(policy_hidden), "activation": "elu", "obs_normalization": True,
-            "latent_dim": latent_dim, "encoder_hidden_dims": [32, 32],
-            "distribution_cfg": {"class_name": "GaussianDistribution", "init_std": 1.0,
-                                 "std_range": [0.05, 2.0]},
+            "hidden_dims": list(policy_hidden),
+            "activation": "elu",
+            "obs_normalization": True,
+            "latent_dim": latent_dim,
+            "encoder_hidden_dims": [32, 32],
+            "distribution_cfg": {"class_name": "GaussianDistribution", "init_std": 1.0, "std_range": [0.05, 2.0]},
         },
-        "critic": {"class_name": "MLPModel", "hidden_dims": [128, 128], "activation": "elu",
-                   "obs_normalization": True},
+        "critic": {"class_name": "MLPModel", "hidden_dims": [128, 128], "activation": "elu", "obs_normalization": True},
         "algorithm": {
-            "class_name": "PPO", "learning_rate": 5e-4, "num_learning_epochs": 5, "num_mini_batches": 4,
-            "clip_param": 0.2, "gamma": 0.99, "lam": 0.95, "value_loss_coef": 1.0,
-            "entropy_coef": 0.001, "max_grad_norm": 1.0, "schedule": "adaptive", "desired_kl": 0.01,
+            "class_name": "PPO",
+            "learning_rate": 5e-4,
+            "num_learning_epochs": 5,
+            "num_mini_batches": 4,
+            "clip_param": 0.2,
+            "gamma": 0.99,
+            "lam": 0.95,
+            "value_loss_coef": 1.0,
+            "entropy_coef": 0.001,
+            "max_grad_norm": 1.0,
+            "schedule": "adaptive",
+            "desired_kl": 0.01,
         },
     }
 
@@ -147,7 +147,7 @@ def make_config(name: str) -> TrainConfig:
         cfg.stage1.runner = _runner_cfg(latent)
         if latent != 32:  # the latent-size ablations get a fraction of apc32's budget (train_all.sh)
             cfg.stage2.max_iterations, cfg.stage2.wall_time_min = 300, 20.0
-            # shipped with the paper's student (not re-trained with the larger one)
+            # the paper's student: the ablations vary the latent size, not the encoder
             cfg.stage2.student_channels, cfg.stage2.student_head_hidden_dims = [32, 32], []
     elif base == "ppo":
         cfg = TrainConfig(name=name, kind="ppo", latent_dim=0, stage2=None)
@@ -162,8 +162,9 @@ def make_config(name: str) -> TrainConfig:
         cfg.stage2.reconstruction = False
         cfg.stage2.gamma = 0.0
     else:
-        raise ValueError(f"unknown training configuration {name!r}; known: {', '.join(KNOWN_CONFIGS)} "
-                         f"(each also with _smoke)")
+        raise ValueError(
+            f"unknown training configuration {name!r}; known: {', '.join(KNOWN_CONFIGS)} (each also with _smoke)"
+        )
     if smoke:
         cfg.stage1 = copy.deepcopy(cfg.stage1)
         cfg.stage1.num_envs, cfg.stage1.max_iterations, cfg.stage1.chunk_iterations = 16, 3, 1
@@ -190,10 +191,15 @@ def apply_override(cfg: TrainConfig, assignment: str) -> None:
     key, sep, raw = assignment.partition("=")
     parts = key.strip().split(".")
     runner_path = parts[:2] == ["stage1", "runner"] and len(parts) >= 3
-    if not sep or parts[0] not in ("stage1", "stage2") or not (
-            len(parts) == 2 or (len(parts) == 3 and parts[1] == "env") or runner_path):
-        raise ValueError(f"override must be stage1.FIELD=VALUE, stage2.FIELD=VALUE, stageN.env.FIELD=VALUE or "
-                         f"stage1.runner.KEY...=VALUE, got {assignment!r}")
+    if (
+        not sep
+        or parts[0] not in ("stage1", "stage2")
+        or not (len(parts) == 2 or (len(parts) == 3 and parts[1] == "env") or runner_path)
+    ):
+        raise ValueError(
+            f"override must be stage1.FIELD=VALUE, stage2.FIELD=VALUE, stageN.env.FIELD=VALUE or "
+            f"stage1.runner.KEY...=VALUE, got {assignment!r}"
+        )
     try:
         value = json.loads(raw)
     except json.JSONDecodeError:
@@ -206,14 +212,15 @@ def apply_override(cfg: TrainConfig, assignment: str) -> None:
         for name in parts[2:-1]:
             node = node.get(name) if isinstance(node, dict) else None
         if not isinstance(node, dict) or parts[-1] not in node:
-            raise ValueError(f"override {assignment!r}: the runner configuration has no key "
-                             f"{'.'.join(parts[2:])!r}")
+            raise ValueError(f"override {assignment!r}: the runner configuration has no key {'.'.join(parts[2:])!r}")
         node[parts[-1]] = value
         return
     if len(parts) == 3:
         if dataclasses.is_dataclass(getattr(EnvConfig(), parts[2], None)):
-            raise ValueError(f"override {assignment!r}: {parts[2]} is a nested group of EnvConfig, "
-                             f"not settable from the command line")
+            raise ValueError(
+                f"override {assignment!r}: {parts[2]} is a nested group of EnvConfig, "
+                f"not settable from the command line"
+            )
         overrides = {**stage.env_overrides, parts[2]: value}
         try:
             make_env_config(overrides).validate()

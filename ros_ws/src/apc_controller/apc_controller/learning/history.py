@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import torch
 
-from apc_sim.observation import HISTORY_LENGTH, OBS_DIM
+from apc_common.observation import HISTORY_LENGTH, OBS_DIM
 
 
 class ObservationHistory:
@@ -29,9 +29,11 @@ class ObservationHistory:
         return self.buffer
 
     def state_dict(self) -> dict:
+        """Copies of the window buffer and the per-env started flags (for checkpoints)."""
         return {"buffer": self.buffer.clone(), "started": self._started.clone()}
 
     def load_state_dict(self, state: dict) -> None:
+        """Restore a :meth:`state_dict`; ValueError when its buffer shape differs from this history's."""
         if state["buffer"].shape != self.buffer.shape:
             raise ValueError(f"history of shape {tuple(state['buffer'].shape)} does not fit {tuple(self.buffer.shape)}")
         self.buffer = state["buffer"].clone()

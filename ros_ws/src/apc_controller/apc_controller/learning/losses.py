@@ -11,14 +11,27 @@ import torch
 import torch.nn.functional as F
 
 
-def predictor_loss(p_real: torch.Tensor, p_hat_teacher: torch.Tensor, p_hat_student: torch.Tensor,
-                   alpha: float = 0.2, beta: float = 0.2) -> torch.Tensor:
+def predictor_loss(
+    p_real: torch.Tensor,
+    p_hat_teacher: torch.Tensor,
+    p_hat_student: torch.Tensor,
+    alpha: float = 0.2,
+    beta: float = 0.2,
+) -> torch.Tensor:
     """Eq. (4)."""
-    return (F.l1_loss(p_hat_teacher, p_real) + alpha * F.l1_loss(p_hat_student, p_real)
-            + beta * F.l1_loss(p_hat_student, p_hat_teacher))
+    return (
+        F.l1_loss(p_hat_teacher, p_real)
+        + alpha * F.l1_loss(p_hat_student, p_real)
+        + beta * F.l1_loss(p_hat_student, p_hat_teacher)
+    )
 
 
-def student_loss(z_teacher: torch.Tensor, z_student: torch.Tensor, p_hat_teacher: torch.Tensor,
-                 p_hat_student: torch.Tensor, gamma: float = 0.2) -> torch.Tensor:
+def student_loss(
+    z_teacher: torch.Tensor,
+    z_student: torch.Tensor,
+    p_hat_teacher: torch.Tensor,
+    p_hat_student: torch.Tensor,
+    gamma: float = 0.2,
+) -> torch.Tensor:
     """Eq. (5). ``gamma = 0`` is the "w/o Re" ablation (latent loss alone)."""
     return F.l1_loss(z_student, z_teacher) + gamma * F.l1_loss(p_hat_student, p_hat_teacher)

@@ -26,7 +26,7 @@ class BatchRing:
             self.store = tuple(torch.empty((self.slots * size,) + t.shape[1:], dtype=t.dtype) for t in batch)
         start = self._next * size
         for store, t in zip(self.store, batch):
-            store[start:start + size] = t
+            store[start : start + size] = t
         self._next = (self._next + 1) % self.slots
         self._filled = min(self._filled + 1, self.slots)
         return tuple(store[: self._filled * size] for store in self.store)

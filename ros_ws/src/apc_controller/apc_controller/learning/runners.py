@@ -27,16 +27,15 @@ from tensordict import TensorDict
 from torch.utils.tensorboard import SummaryWriter
 from tqdm import tqdm
 
-from apc_sim import robot_spec as spec
-from apc_sim.batched_env import BatchedAmphibiousEnv
-from apc_sim.vec_env import AmphibiousVecEnv
-
+from apc_common import robot_spec as spec
 from apc_controller.learning.bundle import PolicyBundle, dummy_observations
 from apc_controller.learning.config import Stage2Config, TrainConfig, make_env_config
 from apc_controller.learning.history import ObservationHistory
 from apc_controller.learning.losses import predictor_loss, student_loss
 from apc_controller.learning.models import APCActor, Predictor, StudentEncoder
 from apc_controller.learning.replay import BatchRing
+from apc_sim.batched_env import BatchedAmphibiousEnv
+from apc_sim.vec_env import AmphibiousVecEnv
 
 
 def build_actor(runner_cfg: dict, obs: TensorDict) -> APCActor:
@@ -88,7 +87,7 @@ class APCRunner(OnPolicyRunner):
     writer per run.
 
     rsl-rl opens a new writer at every ``learn()`` call and does not close a TensorBoard one, so
-    chunked training left one event file and one flushing thread per chunk (500 of each in a
+    chunked training would leave one event file and one flushing thread per chunk (500 of each in a
     5000-iteration stage 1). Here the first call opens it and :meth:`close_logging` closes it."""
 
     def __init__(self, *args, **kwargs) -> None:
@@ -109,6 +108,7 @@ class APCRunner(OnPolicyRunner):
         self.logger.writer = None
 
     def save(self, path: str, infos: dict | None = None) -> None:
+        """Write networks, optimiser, iteration, env state and random streams to ``path`` (``infos`` unused)."""
         saved = self.alg.save()
         saved["iter"] = self.current_learning_iteration
         saved.update(resume_state(self.env))
@@ -125,6 +125,8 @@ class APCRunner(OnPolicyRunner):
 
 @dataclasses.dataclass
 class StageResult:
+    """Where a training stage's checkpoint is, its progress so far and its last logged values."""
+
     checkpoint: Path
     iterations: int
     env_steps: int
@@ -143,13 +145,13 @@ def _read_progress(path: Path) -> dict:
 
 SNAPSHOT_EVERY_ITERATIONS = 500
 # Stage 2's checkpoint holds the aggregation ring (about 290 MB with 4 slots); writing it every 10
-# iterations cost about 1 min of a 1300-iteration run. Resuming is exact from any checkpoint.
+# iterations would cost about 1 min of a 1300-iteration run. Resuming is exact from any checkpoint.
 STAGE2_CHECKPOINT_EVERY_ITERATIONS = 50
 
 
 def prune_snapshots(stage_dir: Path, every: int = SNAPSHOT_EVERY_ITERATIONS) -> None:
     """Delete rsl-rl's own ``model_<iteration>.pt`` files except every ``every``-th iteration: its
-    ``learn()`` saves one at the end of each call, so chunked training wrote 300 of 0.9 MB per stage-1
+    ``learn()`` saves one at the end of each call, so chunked training leaves 300 of 0.9 MB per stage-1
     run; ``checkpoint.pt`` (networks, optimiser, environments, random streams) is the resume point."""
     for snapshot in stage_dir.glob("model_*.pt"):
         iteration = snapshot.stem.removeprefix("model_")
@@ -172,8 +174,9 @@ def phase_env_configs(stage1) -> list:
     return [first, final]
 
 
-def train_stage1(cfg: TrainConfig, out_dir: Path, resume: bool = True, nthread: int | None = None,
-                 quiet: bool = False) -> StageResult:
+def train_stage1(
+    cfg: TrainConfig, out_dir: Path, resume: bool = True, nthread: int | None = None, quiet: bool = False
+) -> StageResult:
     """Teacher encoder + policy with rsl-rl's PPO. Returns where the checkpoint is."""
     stage_dir = out_dir / "stage1"
     stage_dir.mkdir(parents=True, exist_ok=True)
@@ -192,8 +195,13 @@ def train_stage1(cfg: TrainConfig, out_dir: Path, resume: bool = True, nthread: 
         progress = _read_progress(progress_file)
     steps_per_iteration = runner_cfg["num_steps_per_env"] * cfg.stage1.num_envs
     budget_s = cfg.stage1.wall_time_min * 60.0
-    bar = tqdm(total=cfg.stage1.max_iterations, initial=progress["iterations"], desc=f"{cfg.name} stage 1",
-               disable=quiet, unit="it")
+    bar = tqdm(
+        total=cfg.stage1.max_iterations,
+        initial=progress["iterations"],
+        desc=f"{cfg.name} stage 1",
+        disable=quiet,
+        unit="it",
+    )
     try:
         final_from = cfg.stage1.final_phase_from_iteration
         while progress["iterations"] < cfg.stage1.max_iterations and progress["wall_time_s"] < budget_s:
@@ -215,15 +223,18 @@ def train_stage1(cfg: TrainConfig, out_dir: Path, resume: bool = True, nthread: 
             progress["wall_time_s"] += time.monotonic() - start  # the checkpoint write is part of the cost
             progress_file.write_text(json.dumps(progress, indent=1))
             bar.update(chunk)
-            bar.set_postfix(tracking=f"{progress['last_log'].get('/metrics/tracking_step', 0):.3f}",
-                            steps=f"{progress['env_steps'] / 1e6:.1f}M")
+            bar.set_postfix(
+                tracking=f"{progress['last_log'].get('/metrics/tracking_step', 0):.3f}",
+                steps=f"{progress['env_steps'] / 1e6:.1f}M",
+            )
     finally:
         bar.close()
         runner.close_logging()
         log_file.close()
         env.close()
-    return StageResult(checkpoint, progress["iterations"], progress["env_steps"], progress["wall_time_s"],
-                       progress.get("last_log", {}))
+    return StageResult(
+        checkpoint, progress["iterations"], progress["env_steps"], progress["wall_time_s"], progress.get("last_log", {})
+    )
 
 
 def load_frozen_actor(cfg: TrainConfig, source: Path) -> APCActor:
@@ -237,9 +248,11 @@ def load_frozen_actor(cfg: TrainConfig, source: Path) -> APCActor:
     if source.is_dir():
         bundle = PolicyBundle(source)
         if bundle.latent_dim != cfg.latent_dim or bundle.manifest["actor_cfg"] != cfg.stage1.runner["actor"]:
-            raise ValueError(f"policy bundle {source} (latent {bundle.latent_dim}, actor "
-                             f"{bundle.manifest['actor_cfg']}) does not fit configuration {cfg.name} (latent "
-                             f"{cfg.latent_dim}, actor {cfg.stage1.runner['actor']})")
+            raise ValueError(
+                f"policy bundle {source} (latent {bundle.latent_dim}, actor "
+                f"{bundle.manifest['actor_cfg']}) does not fit configuration {cfg.name} (latent "
+                f"{cfg.latent_dim}, actor {cfg.stage1.runner['actor']})"
+            )
         actor = bundle.actor
     else:
         actor = build_actor(cfg.stage1.runner, dummy_observations())
@@ -265,10 +278,13 @@ def build_student(latent_dim: int, cfg: Stage2Config) -> StudentEncoder:
     """The student encoder of stage 2's configuration (the paper's CNN unless ``cfg`` widens it)."""
     try:
         architecture = StudentEncoder.checked_architecture(
-            {"channels": cfg.student_channels, "head_hidden_dims": cfg.student_head_hidden_dims})
+            {"channels": cfg.student_channels, "head_hidden_dims": cfg.student_head_hidden_dims}
+        )
     except ValueError as error:
-        raise ValueError(f"stage2.student_channels must be two positive ints and student_head_hidden_dims a "
-                         f"list of positive ints ({error})") from None
+        raise ValueError(
+            f"stage2.student_channels must be two positive ints and student_head_hidden_dims a "
+            f"list of positive ints ({error})"
+        ) from None
     return StudentEncoder(latent_dim, **architecture)
 
 
@@ -307,8 +323,9 @@ class StudentTrainer:
         self.actor.latent_override = None
         return torch.cat(histories), torch.cat(privileged), torch.cat(latents), obs, dones
 
-    def update(self, histories: torch.Tensor, privileged: torch.Tensor, latents: torch.Tensor,
-               batch_size: int | None = None) -> dict:
+    def update(
+        self, histories: torch.Tensor, privileged: torch.Tensor, latents: torch.Tensor, batch_size: int | None = None
+    ) -> dict:
         """``epochs`` x ``mini_batches`` steps on eqs. (4) and (5), each on ``batch_size`` / ``mini_batches``
         random samples (default: all samples given, once per epoch). Returns mean losses."""
         totals = {"loss_pre": 0.0, "loss_stu": 0.0, "latent_l1": 0.0, "force_mae_n": 0.0}
@@ -341,19 +358,30 @@ class StudentTrainer:
         return {k: v / count for k, v in totals.items()}
 
     def state_dict(self) -> dict:
-        return {"student": self.student.state_dict(), "predictor": self.predictor.state_dict(),
-                "student_optimizer": self.student_optimizer.state_dict(),
-                "predictor_optimizer": self.predictor_optimizer.state_dict()}
+        """Student, predictor and both optimisers' state (for the stage-2 checkpoint)."""
+        return {
+            "student": self.student.state_dict(),
+            "predictor": self.predictor.state_dict(),
+            "student_optimizer": self.student_optimizer.state_dict(),
+            "predictor_optimizer": self.predictor_optimizer.state_dict(),
+        }
 
     def load_state_dict(self, state: dict) -> None:
+        """Restore a :meth:`state_dict` into the student, predictor and their optimisers."""
         self.student.load_state_dict(state["student"])
         self.predictor.load_state_dict(state["predictor"])
         self.student_optimizer.load_state_dict(state["student_optimizer"])
         self.predictor_optimizer.load_state_dict(state["predictor_optimizer"])
 
 
-def train_stage2(cfg: TrainConfig, teacher_source: Path, out_dir: Path, resume: bool = True,
-                 nthread: int | None = None, quiet: bool = False) -> tuple[StageResult, StudentTrainer]:
+def train_stage2(
+    cfg: TrainConfig,
+    teacher_source: Path,
+    out_dir: Path,
+    resume: bool = True,
+    nthread: int | None = None,
+    quiet: bool = False,
+) -> tuple[StageResult, StudentTrainer]:
     """Student encoder + predictor with the stage-1 policy and teacher frozen.
 
     ``teacher_source``: the stage-1 checkpoint or a policy bundle (see :func:`load_frozen_actor`).
@@ -384,15 +412,24 @@ def train_stage2(cfg: TrainConfig, teacher_source: Path, out_dir: Path, resume: 
     def save(since: float) -> None:
         """Write the checkpoint, count the time from ``since`` (the write included), write the progress."""
         # The aggregation ring is saved too (about 70 MB of histories per slot), so a resume is exact.
-        torch.save({**trainer.state_dict(), **resume_state(env), "history": trainer.history.state_dict(),
-                    "replay": trainer.replay.state_dict(), "dones": dones}, checkpoint)
+        torch.save(
+            {
+                **trainer.state_dict(),
+                **resume_state(env),
+                "history": trainer.history.state_dict(),
+                "replay": trainer.replay.state_dict(),
+                "dones": dones,
+            },
+            checkpoint,
+        )
         progress["wall_time_s"] += time.monotonic() - since
         progress_file.write_text(json.dumps(progress, indent=1))
 
     saved = False
     writer = SummaryWriter(log_dir=str(stage_dir), flush_secs=10)
-    bar = tqdm(total=s2.max_iterations, initial=progress["iterations"], desc=f"{cfg.name} stage 2",
-               disable=quiet, unit="it")
+    bar = tqdm(
+        total=s2.max_iterations, initial=progress["iterations"], desc=f"{cfg.name} stage 2", disable=quiet, unit="it"
+    )
     try:
         while progress["iterations"] < s2.max_iterations and progress["wall_time_s"] < s2.wall_time_min * 60:
             start = time.monotonic()
@@ -405,8 +442,9 @@ def train_stage2(cfg: TrainConfig, teacher_source: Path, out_dir: Path, resume: 
             progress["last_log"] = {**losses, **{k: float(v) for k, v in env.last_log.items()}}
             for name, value in losses.items():
                 writer.add_scalar(f"stage2/{name}", value, progress["iterations"])
-            writer.add_scalar("stage2/tracking_step", env.last_log.get("/metrics/tracking_step", 0.0),
-                              progress["iterations"])
+            writer.add_scalar(
+                "stage2/tracking_step", env.last_log.get("/metrics/tracking_step", 0.0), progress["iterations"]
+            )
             saved = progress["iterations"] % STAGE2_CHECKPOINT_EVERY_ITERATIONS == 0
             if saved:
                 save(since=start)
@@ -420,5 +458,6 @@ def train_stage2(cfg: TrainConfig, teacher_source: Path, out_dir: Path, resume: 
         bar.close()
         writer.close()
         env.close()
-    return StageResult(checkpoint, progress["iterations"], progress["env_steps"], progress["wall_time_s"],
-                       progress.get("last_log", {})), trainer
+    return StageResult(
+        checkpoint, progress["iterations"], progress["env_steps"], progress["wall_time_s"], progress.get("last_log", {})
+    ), trainer

@@ -1,16 +1,16 @@
 #!/usr/bin/env python3
 """Paired differences between two evaluations of the same seeded episodes (A minus B).
 
-  python scripts/compare_results.py policies/apc32 policies/ppo      # two bundles' evaluation.json
-  python scripts/compare_results.py new_teacher.json policies/apc32  # evaluate.py --teacher ... --json
+  python scripts/analysis/compare_results.py policies/apc32 policies/ppo      # two bundles' evaluation.json
+  python scripts/analysis/compare_results.py new_teacher.json policies/apc32  # evaluate.py --teacher ... --json
 
 Each argument is a bundle directory (its evaluation.json, written by scripts/evaluate.py) or a JSON file
 of the same shape (``evaluate.py --teacher CHECKPOINT --json FILE``). For every disturbance level both
 ran, prints A minus B in tracking (higher is better) and steady velocity RMSE (lower is better) with
 the 95 % half-width of evaluate.compare: paired episode by episode when both ran the same seeded
-episodes, Welch's interval otherwise (the "method" column says which). Two recipes differ beyond
-the paired CI more easily than two seeds of one recipe do: see policies/README.md (ninth session)
-before reading a single-seed difference as a recipe's effect.
+episodes, Welch's interval otherwise (the "method" column says which). The paired CI holds the episodes'
+noise, not the training seed's: two seeds of one recipe differ by more (docs/findings.md), so compare
+recipes over seeds.
 """
 
 from __future__ import annotations
@@ -40,6 +40,7 @@ def load_results(path: Path) -> dict:
 
 
 def main(argv: list[str] | None = None) -> int:
+    """Command-line entry point; returns the exit code."""
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("a", type=Path, help="bundle directory or evaluation JSON (A)")
     parser.add_argument("b", type=Path, help="bundle directory or evaluation JSON (B)")
@@ -59,9 +60,11 @@ def main(argv: list[str] | None = None) -> int:
     for level in levels:
         diff = compare(a[level], b[level])
         (d_track, h_track), (d_rmse, h_rmse) = diff["tracking_diff"], diff["rmse_diff"]
-        print(f"| {level} | {a[level]['tracking'][0]:.3f} | {b[level]['tracking'][0]:.3f} | "
-              f"{d_track:+.3f} ± {h_track:.3f} | {d_rmse:+.3f} ± {h_rmse:.3f} | "
-              f"{a[level]['terminated_episodes']} / {b[level]['terminated_episodes']} | {diff['method']} |")
+        print(
+            f"| {level} | {a[level]['tracking'][0]:.3f} | {b[level]['tracking'][0]:.3f} | "
+            f"{d_track:+.3f} ± {h_track:.3f} | {d_rmse:+.3f} ± {h_rmse:.3f} | "
+            f"{a[level]['terminated_episodes']} / {b[level]['terminated_episodes']} | {diff['method']} |"
+        )
     return 0
 
 

@@ -15,8 +15,8 @@ import numpy as np
 from builtin_interfaces.msg import Time
 from geometry_msgs.msg import Quaternion, Vector3
 
-from apc_sim import robot_spec as spec
-from apc_sim.observation import quat_wxyz_to_rotmat
+from apc_common import robot_spec as spec
+from apc_common.observation import quat_wxyz_to_rotmat
 
 NANOSECONDS_PER_TICK: int = int(round(spec.POLICY_DT_S * 1e9))  # 20 000 000
 
@@ -29,10 +29,12 @@ def tick_to_time(tick: int) -> Time:
 
 
 def time_to_ns(stamp: Time) -> int:
+    """A builtin_interfaces/Time as integer nanoseconds."""
     return int(stamp.sec) * 1_000_000_000 + int(stamp.nanosec)
 
 
 def ns_to_time(ns: int) -> Time:
+    """Integer nanoseconds as a builtin_interfaces/Time (sec, nanosec)."""
     ns = int(ns)
     return Time(sec=ns // 1_000_000_000, nanosec=ns % 1_000_000_000)
 
@@ -40,15 +42,18 @@ def ns_to_time(ns: int) -> Time:
 # ----------------------------------------------------------------------------------------------
 # Geometry
 def vector3(values) -> Vector3:
+    """Three numbers (x, y, z) as a geometry_msgs/Vector3."""
     x, y, z = (float(v) for v in values)
     return Vector3(x=x, y=y, z=z)
 
 
 def vector3_to_array(v: Vector3) -> np.ndarray:
+    """A geometry_msgs/Vector3 as a float array (3,)."""
     return np.array([v.x, v.y, v.z], dtype=float)
 
 
 def quat_wxyz_to_msg(quat_wxyz) -> Quaternion:
+    """The core's (w, x, y, z) quaternion as a geometry_msgs/Quaternion (not normalised)."""
     w, x, y, z = (float(q) for q in quat_wxyz)
     return Quaternion(x=x, y=y, z=z, w=w)
 
@@ -94,7 +99,7 @@ def joint_arrays_by_name(names, values, what: str = "position") -> np.ndarray:
     if len(values) < len(names):
         raise ValueError(f"joint_states {what} has {len(values)} values for {len(names)} names")
     if names == list(spec.JOINT_NAMES):
-        out = np.asarray(values[:spec.NUM_JOINTS], dtype=float)
+        out = np.asarray(values[: spec.NUM_JOINTS], dtype=float)
     else:
         index = {name: i for i, name in enumerate(names)}
         missing = [name for name in spec.JOINT_NAMES if name not in index]
@@ -107,14 +112,35 @@ def joint_arrays_by_name(names, values, what: str = "position") -> np.ndarray:
 
 
 # ----------------------------------------------------------------------------------------------
-# Actuator commands
-def validate_actuator_arrays(joint_targets, thrusts) -> tuple[np.ndarray, np.ndarray]:
-    """(joint targets (12,), thrusts (4,)) as float arrays; ValueError naming what is wrong."""
-    joint_targets = np.asarray(joint_targets, dtype=float)
-    thrusts = np.asarray(thrusts, dtype=float)
-    if joint_targets.shape != (spec.NUM_JOINTS,) or thrusts.shape != (spec.NUM_THRUSTERS,):
-        raise ValueError(f"ActuatorCommand needs {spec.NUM_JOINTS} joint targets and {spec.NUM_THRUSTERS} "
-                         f"thrusts, got {joint_targets.size} and {thrusts.size}")
-    if not (np.all(np.isfinite(joint_targets)) and np.all(np.isfinite(thrusts))):
-        raise ValueError("ActuatorCommand contains non-finite values")
-    return joint_targets, thrusts
+# Sensor messages -> the arrays the observation needs (ValueError naming what is wrong)
+def imu_arrays(msg) -> tuple[np.ndarray, np.ndarray]:
+    """(orientation quaternion w, x, y, z normalised, angular velocity (3,) [rad/s]) of a sensor_msgs/Imu."""
+    quat = quat_msg_to_wxyz(msg.orientation)
+    ang = vector3_to_array(msg.angular_velocity)
+    if not np.all(np.isfinite(ang)):
+        raise ValueError("angular velocity is not finite")
+    return quat, ang
+
+
+def odom_arrays(msg) -> tuple[np.ndarray, np.ndarray]:
+    """(body-frame linear velocity (3,) [m/s], orientation w, x, y, z) of a nav_msgs/Odometry."""
+    lin = vector3_to_array(msg.twist.twist.linear)
+    if not np.all(np.isfinite(lin)):
+        raise ValueError("twist is not finite")
+    return lin, quat_msg_to_wxyz(msg.pose.pose.orientation)
+
+
+def thrust_feedback_array(msg) -> np.ndarray:
+    """The 4 thrusts [N] of an apc_msgs/ThrustFeedback."""
+    thrust = np.asarray(msg.thrusts_n, dtype=float)
+    if thrust.shape != (spec.NUM_THRUSTERS,) or not np.all(np.isfinite(thrust)):
+        raise ValueError(f"needs {spec.NUM_THRUSTERS} finite values, got {thrust.tolist()}")
+    return thrust
+
+
+def joint_state_arrays(msg) -> tuple[np.ndarray, np.ndarray]:
+    """(positions [rad], velocities [rad/s]) of a sensor_msgs/JointState in robot_spec.JOINT_NAMES order."""
+    return (
+        joint_arrays_by_name(msg.name, msg.position, "position"),
+        joint_arrays_by_name(msg.name, msg.velocity, "velocity"),
+    )

@@ -59,18 +59,12 @@ THRUSTER_MOUNT_ALONG_THIGH_M: float = 0.10
 THRUSTER_MOUNT_OUTBOARD_M: float = 0.07
 # Outward cant of each thrust axis in the trunk's horizontal plane at the nominal pose (left
 # thrusters to the left, right ones to the right), as on vectored ROVs. 0 = all four axes parallel
-# to the trunk's x, which is what the shipped policies were trained on: then sideways thrust needs
-# a hip flexion AND an abduction together (a saddle; the shipped policies ignore the vy command).
-# A 30 deg cant was tried (policies/README.md): vy became controllable, the overall scores did not
-# clearly improve within the 60 min budget; at the shipped thrust weight it followed x and z less and
-# overturned more under pushes; 15 deg left vy ignored and scored slightly (inside the CIs) above the
-# shipped geometry (eighth session), and a second seed of it gained nothing (ninth). Changing it
-# invalidates every trained policy.
+# to the trunk's x: sideways thrust then needs a hip flexion and an abduction together (see
+# docs/findings.md). Every trained policy depends on it (the bundle manifest records it).
 THRUSTER_CANT_OUTWARD_RAD: float = 0.0
-# Downward pitch of each thrust axis below the trunk's x at the nominal pose (0 = horizontal, the
-# shipped geometry; NOMINAL thigh angle = the axis fixed along the thigh frame's x, as in the throwaway
-# prototype of shared/notes). With a pitch, hip abduction alone turns thrust sideways (first order),
-# so the lateral saddle above goes away, at the price of a downward component at the nominal pose.
+# Downward pitch of each thrust axis below the trunk's x at the nominal pose (0 = horizontal; the
+# axis is fixed in the thigh frame, so it turns with the thigh). With a pitch, hip abduction alone
+# turns thrust sideways, at the price of a downward component at the nominal pose.
 THRUSTER_PITCH_DOWN_RAD: float = 0.0
 # Sign of that pitch per thruster (LEG_NAMES order; +1 down, -1 up). All +1 puts a net downward force
 # on the robot at full forward thrust; the diagonal pattern (+1, -1, -1, +1) cancels the net force
@@ -102,11 +96,23 @@ NUM_ACTIONS: int = NUM_THRUSTERS + NUM_JOINTS  # 16
 THRUST_ACTION_SCALE_N: float = 50.0
 JOINT_ACTION_SCALE_RAD: float = 0.5
 ACTION_LOW: np.ndarray = np.concatenate(
-    [np.full(NUM_THRUSTERS, THRUST_MIN_N / THRUST_ACTION_SCALE_N),
-     np.full(NUM_JOINTS, -JOINT_RANGE_ABOUT_NOMINAL_RAD / JOINT_ACTION_SCALE_RAD)])
+    [
+        np.full(NUM_THRUSTERS, THRUST_MIN_N / THRUST_ACTION_SCALE_N),
+        np.full(NUM_JOINTS, -JOINT_RANGE_ABOUT_NOMINAL_RAD / JOINT_ACTION_SCALE_RAD),
+    ]
+)
 ACTION_HIGH: np.ndarray = np.concatenate(
-    [np.full(NUM_THRUSTERS, THRUST_MAX_N / THRUST_ACTION_SCALE_N),
-     np.full(NUM_JOINTS, JOINT_RANGE_ABOUT_NOMINAL_RAD / JOINT_ACTION_SCALE_RAD)])
+    [
+        np.full(NUM_THRUSTERS, THRUST_MAX_N / THRUST_ACTION_SCALE_N),
+        np.full(NUM_JOINTS, JOINT_RANGE_ABOUT_NOMINAL_RAD / JOINT_ACTION_SCALE_RAD),
+    ]
+)
+
+# ----------------------------------------------------------------------------------------------
+# Velocity command envelope (Table I): vx, vy, vz [m/s] and yaw rate [rad/s] in body frame, the
+# ranges training draws commands from. The controller clamps /cmd_vel to it.
+COMMAND_LOW: tuple[float, float, float, float] = (-1.0, -0.5, -0.5, -math.pi)
+COMMAND_HIGH: tuple[float, float, float, float] = (1.0, 0.5, 0.5, math.pi)
 
 # ----------------------------------------------------------------------------------------------
 # Timing: physics at 200 Hz, policy at 50 Hz (legged_gym's 0.005 s x 4).
@@ -115,20 +121,54 @@ POLICY_SUBSTEPS: int = 4
 POLICY_DT_S: float = PHYSICS_DT_S * POLICY_SUBSTEPS
 
 
-def action_to_commands(action: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Map policy actions (..., 16) to (joint_targets_rad (..., 12), thrusts_n (..., 4)).
+def clip_action(action: np.ndarray) -> np.ndarray:
+    """Policy actions (..., 16) clipped to [ACTION_LOW, ACTION_HIGH]: what is applied, and what the policy
+    sees as its previous action."""
+    return np.clip(action, ACTION_LOW, ACTION_HIGH)
 
-    Used by the batched env and by the ROS controller, so both apply the same scaling.
+
+def action_to_commands(action: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Map clipped policy actions (..., 16) (:func:`clip_action`) to (joint_targets_rad (..., 12),
+    thrusts_n (..., 4)).
+
+    Within [ACTION_LOW, ACTION_HIGH] the scaled values lie inside the joint range and the thrust limits,
+    so no clamp is needed. Used by the batched env and by the controller step, so both apply the same
+    scaling.
     """
-    action = np.clip(action, ACTION_LOW, ACTION_HIGH)
-    thrusts_n = np.clip(THRUST_ACTION_SCALE_N * action[..., :NUM_THRUSTERS], THRUST_MIN_N, THRUST_MAX_N)
-    joint_targets_rad = np.clip(
-        NOMINAL_JOINT_POS_RAD + JOINT_ACTION_SCALE_RAD * action[..., NUM_THRUSTERS:],
-        JOINT_LOWER_RAD, JOINT_UPPER_RAD)
+    thrusts_n = THRUST_ACTION_SCALE_N * action[..., :NUM_THRUSTERS]
+    joint_targets_rad = NOMINAL_JOINT_POS_RAD + JOINT_ACTION_SCALE_RAD * action[..., NUM_THRUSTERS:]
+    return joint_targets_rad, thrusts_n
+
+
+def commands_to_action(joint_targets_rad: np.ndarray, thrusts_n: np.ndarray) -> np.ndarray:
+    """The inverse of :func:`action_to_commands`: physical commands (..., 12), (..., 4) -> actions (..., 16)."""
+    return np.concatenate(
+        [
+            np.asarray(thrusts_n, float) / THRUST_ACTION_SCALE_N,
+            (np.asarray(joint_targets_rad, float) - NOMINAL_JOINT_POS_RAD) / JOINT_ACTION_SCALE_RAD,
+        ],
+        -1,
+    )
+
+
+def check_actuator_commands(joint_targets_rad, thrusts_n) -> tuple[np.ndarray, np.ndarray]:
+    """(joint targets (12,), thrusts (4,)) as float arrays; ValueError naming what is wrong (sizes,
+    non-finite values). The simulator checks every command with it, whoever sends it."""
+    joint_targets_rad = np.asarray(joint_targets_rad, dtype=float)
+    thrusts_n = np.asarray(thrusts_n, dtype=float)
+    if joint_targets_rad.shape != (NUM_JOINTS,) or thrusts_n.shape != (NUM_THRUSTERS,):
+        raise ValueError(
+            f"actuator command needs {NUM_JOINTS} joint targets and {NUM_THRUSTERS} thrusts, "
+            f"got {joint_targets_rad.size} and {thrusts_n.size}"
+        )
+    if not (np.all(np.isfinite(joint_targets_rad)) and np.all(np.isfinite(thrusts_n))):
+        raise ValueError("actuator command contains non-finite values")
     return joint_targets_rad, thrusts_n
 
 
 def clamp_commands(joint_targets_rad: np.ndarray, thrusts_n: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Clamp physical actuator commands to the joint range and the thrust limits."""
-    return (np.clip(joint_targets_rad, JOINT_LOWER_RAD, JOINT_UPPER_RAD),
-            np.clip(thrusts_n, THRUST_MIN_N, THRUST_MAX_N))
+    return (
+        np.clip(joint_targets_rad, JOINT_LOWER_RAD, JOINT_UPPER_RAD),
+        np.clip(thrusts_n, THRUST_MIN_N, THRUST_MAX_N),
+    )

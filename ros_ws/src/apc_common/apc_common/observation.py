@@ -12,13 +12,20 @@ Privileged p: disturbance force in the body frame / F_SCALE 3 | thruster health 
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import numpy as np
 
-from apc_sim import robot_spec as spec
+from apc_common import robot_spec as spec
 
 OBS_BLOCKS: tuple[tuple[str, int], ...] = (
-    ("base_lin_vel", 3), ("base_ang_vel", 3), ("projected_gravity", 3), ("commands", 4),
-    ("prev_actions", spec.NUM_ACTIONS), ("joint_pos", spec.NUM_JOINTS), ("joint_vel", spec.NUM_JOINTS),
+    ("base_lin_vel", 3),
+    ("base_ang_vel", 3),
+    ("projected_gravity", 3),
+    ("commands", 4),
+    ("prev_actions", spec.NUM_ACTIONS),
+    ("joint_pos", spec.NUM_JOINTS),
+    ("joint_vel", spec.NUM_JOINTS),
     ("thrust", spec.NUM_THRUSTERS),
 )
 OBS_SLICES: dict[str, slice] = {}
@@ -31,9 +38,14 @@ assert OBS_DIM == 57
 
 # Fixed scales bring every block to order 1 (legged_gym's convention).
 OBS_SCALES: dict[str, float | np.ndarray] = {
-    "base_lin_vel": 2.0, "base_ang_vel": 0.25, "projected_gravity": 1.0,
-    "commands": np.array([2.0, 2.0, 2.0, 0.25]), "prev_actions": 1.0, "joint_pos": 1.0,
-    "joint_vel": 0.05, "thrust": 1.0 / spec.THRUST_MAX_N,
+    "base_lin_vel": 2.0,
+    "base_ang_vel": 0.25,
+    "projected_gravity": 1.0,
+    "commands": np.array([2.0, 2.0, 2.0, 0.25]),
+    "prev_actions": 1.0,
+    "joint_pos": 1.0,
+    "joint_vel": 0.05,
+    "thrust": 1.0 / spec.THRUST_MAX_N,
 }
 
 DISTURBANCE_SCALE_N: float = 50.0  # privileged force is divided by this, the predictor's output multiplied
@@ -44,11 +56,14 @@ HISTORY_LENGTH: int = 50  # steps of observation the student encoder sees
 def quat_wxyz_to_rotmat(quat: np.ndarray) -> np.ndarray:
     """Rotation matrices (..., 3, 3), body to world, from unit quaternions (..., 4) in w, x, y, z order."""
     w, x, y, z = np.moveaxis(quat, -1, 0)
-    return np.stack([
-        np.stack([1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)], -1),
-        np.stack([2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)], -1),
-        np.stack([2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)], -1),
-    ], -2)
+    return np.stack(
+        [
+            np.stack([1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)], -1),
+            np.stack([2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)], -1),
+            np.stack([2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)], -1),
+        ],
+        -2,
+    )
 
 
 def projected_gravity(quat_wxyz: np.ndarray) -> np.ndarray:
@@ -65,24 +80,50 @@ def roll_pitch(quat_wxyz: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return roll, pitch
 
 
-def build_observation(base_lin_vel_mps: np.ndarray, base_ang_vel_radps: np.ndarray, quat_wxyz: np.ndarray,
-                      commands: np.ndarray, prev_actions: np.ndarray, joint_pos_rad: np.ndarray,
-                      joint_vel_radps: np.ndarray, thrust_feedback_n: np.ndarray,
-                      out: np.ndarray | None = None) -> np.ndarray:
+@dataclass
+class Proprioception:
+    """What the robot measures of itself, the observation's inputs besides the command and the previous
+    action. Arrays may carry leading batch axes (the batched env has one per robot)."""
+
+    base_lin_vel_mps: np.ndarray  # body frame (DVL-aided estimate)
+    base_ang_vel_radps: np.ndarray  # body frame (gyro)
+    quat_wxyz: np.ndarray  # orientation, body to world
+    joint_pos_rad: np.ndarray  # robot_spec.JOINT_NAMES order
+    joint_vel_radps: np.ndarray
+    thrust_feedback_n: np.ndarray  # ESC feedback, robot_spec.THRUSTER_NAMES order
+
+
+def build_observation(
+    base_lin_vel_mps: np.ndarray,
+    base_ang_vel_radps: np.ndarray,
+    quat_wxyz: np.ndarray,
+    commands: np.ndarray,
+    prev_actions: np.ndarray,
+    joint_pos_rad: np.ndarray,
+    joint_vel_radps: np.ndarray,
+    thrust_feedback_n: np.ndarray,
+    out: np.ndarray | None = None,
+) -> np.ndarray:
     """Assemble the 57-dim observation (..., 57) from measured quantities (body-frame velocities)."""
     batch_shape = np.shape(base_lin_vel_mps)[:-1]
     if out is None:
         out = np.empty(batch_shape + (OBS_DIM,), dtype=np.float32)
     blocks = {
-        "base_lin_vel": base_lin_vel_mps, "base_ang_vel": base_ang_vel_radps,
-        "projected_gravity": projected_gravity(quat_wxyz), "commands": commands,
-        "prev_actions": prev_actions, "joint_pos": joint_pos_rad,
-        "joint_vel": joint_vel_radps, "thrust": thrust_feedback_n,
+        "base_lin_vel": base_lin_vel_mps,
+        "base_ang_vel": base_ang_vel_radps,
+        "projected_gravity": projected_gravity(quat_wxyz),
+        "commands": commands,
+        "prev_actions": prev_actions,
+        "joint_pos": joint_pos_rad,
+        "joint_vel": joint_vel_radps,
+        "thrust": thrust_feedback_n,
     }
     for name, value in blocks.items():
         if np.shape(value)[-1] != OBS_SLICES[name].stop - OBS_SLICES[name].start:
-            raise ValueError(f"observation block {name} needs {OBS_SLICES[name].stop - OBS_SLICES[name].start} "
-                             f"values, got shape {np.shape(value)}")
+            raise ValueError(
+                f"observation block {name} needs {OBS_SLICES[name].stop - OBS_SLICES[name].start} "
+                f"values, got shape {np.shape(value)}"
+            )
         if name == "joint_pos":  # checked before subtracting, so a wrong size gets the message above
             value = value - spec.NOMINAL_JOINT_POS_RAD
         out[..., OBS_SLICES[name]] = value * OBS_SCALES[name]

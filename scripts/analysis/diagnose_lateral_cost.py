@@ -1,9 +1,9 @@
 #!/usr/bin/env python3
 """Does eq. (10) pay for following a lateral command? Open-loop sideways swimming against ignoring it.
 
-  python scripts/diagnose_lateral_cost.py            (about 5 s)
+  python scripts/analysis/diagnose_lateral_cost.py            (about 5 s)
 
-The trained policies ignore the vy command (gain about 0.04, policies/README.md). This script asks
+The trained policies ignore the vy command (policies/EVALUATION.md). This script asks
 whether sideways swimming would earn more reward than ignoring the command. For every leg pose of a
 grid (each hip and thigh offset by +-0.25, 0.5 or 0.75 rad from nominal), it solves by least squares
 for the four thrusts that give a pure sideways force (no other force or moment about the centre of
@@ -15,10 +15,7 @@ thrust weight and 10x and 100x lighter ones, against the zero action (nominal po
 vy 0): "ignoring the command". The grid is small and the manoeuvres are open loop (a policy could
 balance better and find cheaper poses), so its best is a lower bound on what following can earn.
 
-Measured (2026-12-13, policies/README.md): at the shipped weight 1e-4 the best manoeuvre gains
--0.13 / -0.03 / +0.08 / +0.19 / +0.33 reward per step over ignoring vy = 0.1 ... 0.5 m/s, mostly
-because holding a sideways pose level costs 0.1-0.3 per step of thrust penalty; at 1e-5 it gains
--0.02 / +0.08 / +0.26 / +0.47 / +0.68.
+What it gives: docs/findings.md (lateral tracking).
 """
 
 from __future__ import annotations
@@ -29,10 +26,11 @@ import itertools
 import mujoco
 import numpy as np
 
-from apc_sim import model_builder, reward, robot_spec as spec, water
+from apc_common import robot_spec as spec
+from apc_common.observation import roll_pitch
+from apc_sim import model_builder, reward, water
 from apc_sim.batched_env import BatchedAmphibiousEnv
 from apc_sim.env_config import EnvConfig
-from apc_sim.observation import roll_pitch
 from apc_sim.water import WaterConfig
 from apc_sim.world_processes import Scenario
 
@@ -44,14 +42,15 @@ RANKING_FORCE_N = 12.0
 MOMENT_ARM_M = 0.3  # residual moments count as forces at this lever when ranking poses
 
 
-def thrust_wrench(model: mujoco.MjModel, data: mujoco.MjData, buoyancy_n: float,
-                  joint_pos_rad: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def thrust_wrench(
+    model: mujoco.MjModel, data: mujoco.MjData, buoyancy_n: float, joint_pos_rad: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
     """Trunk level at the origin (trunk frame = world frame), joints at ``joint_pos_rad``:
     (6, 4) force [N] and moment about the whole robot's centre of mass [N m] per 1 N of each thruster,
     and the static moment of buoyancy there (the legs move the centre of mass, not the buoyancy site)."""
     data.qpos[:] = model_builder.nominal_qpos(model)
     data.qpos[3:7] = (1.0, 0.0, 0.0, 0.0)
-    data.qpos[7:7 + spec.NUM_JOINTS] = joint_pos_rad
+    data.qpos[7 : 7 + spec.NUM_JOINTS] = joint_pos_rad
     mujoco.mj_forward(model, data)
     com = data.subtree_com[model.body(spec.TRUNK_BODY).id]
     columns = []
@@ -106,8 +105,9 @@ def manoeuvre_commands(poses) -> tuple[np.ndarray, np.ndarray, list[tuple[int, f
     return np.array(targets), np.array(thrusts), labels
 
 
-def steady_samples(joint_targets_rad: np.ndarray, thrusts_n: np.ndarray, seconds: float, settle_s: float,
-                   threads: int) -> dict[str, np.ndarray]:
+def steady_samples(
+    joint_targets_rad: np.ndarray, thrusts_n: np.ndarray, seconds: float, settle_s: float, threads: int
+) -> dict[str, np.ndarray]:
     """Hold each (joint targets, thrusts) row for ``seconds``; readings after ``settle_s`` (M, T, ...)."""
     cfg = EnvConfig(termination_angle_rad=3.0, disturbance_max_n=0.0, fault_probability=0.0)
     cfg.noise.enabled = False
@@ -136,12 +136,20 @@ def mean_reward(samples: dict[str, np.ndarray], command_vy: float, thrust_weight
     """Mean eq. (10) reward per step of each manoeuvre under the command (0, vy, 0, 0); (M,)."""
     commands = np.zeros(samples["lin"].shape[:2] + (4,))
     commands[..., 1] = command_vy
-    terms = reward.reward_terms(samples["lin"], samples["ang"], commands, samples["torque"], samples["thrust"],
-                                np.zeros(samples["torque"].shape), thrust_penalty=thrust_weight)
+    terms = reward.reward_terms(
+        samples["lin"],
+        samples["ang"],
+        commands,
+        samples["torque"],
+        samples["thrust"],
+        np.zeros(samples["torque"].shape),
+        thrust_penalty=thrust_weight,
+    )
     return terms["r_total"].mean(axis=1)
 
 
 def main() -> int:
+    """Command-line entry point; returns the exit code."""
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--poses", type=int, default=6, help="purest sideways poses to simulate")
     parser.add_argument("--seconds", type=float, default=6.0)
@@ -155,9 +163,11 @@ def main() -> int:
     print("|---|---|---|---|---|")
     for index, (joints, per_newton, _, residual) in enumerate(poses):
         offsets = joints - spec.NOMINAL_JOINT_POS_RAD
-        print(f"| {index} | {np.array2string(offsets[0::3], precision=2)} | "
-              f"{np.array2string(offsets[1::3], precision=2)} | {np.array2string(per_newton, precision=2)} | "
-              f"{residual:.3f} |")
+        print(
+            f"| {index} | {np.array2string(offsets[0::3], precision=2)} | "
+            f"{np.array2string(offsets[1::3], precision=2)} | {np.array2string(per_newton, precision=2)} | "
+            f"{residual:.3f} |"
+        )
     targets, thrusts, labels = manoeuvre_commands(poses)
     samples = steady_samples(targets, thrusts, args.seconds, args.settle, args.threads)
     vel = samples["lin"].mean(axis=1)
@@ -165,18 +175,26 @@ def main() -> int:
     tilt = samples["tilt"].max(axis=1)
 
     print(f"\nSteady state ({args.settle:g}-{args.seconds:g} s), no noise, no disturbance:")
-    print("| pose | sideways thrust [N] | sum of thrust^2 [N^2] | vy [m/s] | vx [m/s] | vz [m/s] | yaw rate [rad/s] | "
-          "max tilt [rad] |")
+    print(
+        "| pose | sideways thrust [N] | sum of thrust^2 [N^2] | vy [m/s] | vx [m/s] | vz [m/s] | yaw rate [rad/s] | "
+        "max tilt [rad] |"
+    )
     print("|---|---|---|---|---|---|---|---|")
     for i, (pose, force) in enumerate(labels):
         name = "zero action" if pose < 0 else str(pose)
-        print(f"| {name} | {force:.0f} | {np.sum(thrusts[i] ** 2):.0f} | {vel[i, 1]:+.3f} | {vel[i, 0]:+.3f} | "
-              f"{vel[i, 2]:+.3f} | {yaw_rate[i]:+.3f} | {tilt[i]:.2f} |")
+        print(
+            f"| {name} | {force:.0f} | {np.sum(thrusts[i] ** 2):.0f} | {vel[i, 1]:+.3f} | {vel[i, 0]:+.3f} | "
+            f"{vel[i, 2]:+.3f} | {yaw_rate[i]:+.3f} | {tilt[i]:.2f} |"
+        )
 
-    print("\nMean reward per step (eq. 10) under the command (0, vy, 0, 0): zero action against the best "
-          "manoeuvre above (open loop, so it may tilt beyond the 0.4 rad that ends a training episode)")
-    print("| thrust weight [1/N^2] | command vy [m/s] | zero action | best manoeuvre | gain of following | "
-          "its vy [m/s] | its sideways thrust [N] | its thrust penalty | its torque penalty | its max tilt [rad] |")
+    print(
+        "\nMean reward per step (eq. 10) under the command (0, vy, 0, 0): zero action against the best "
+        "manoeuvre above (open loop, so it may tilt beyond the 0.4 rad that ends a training episode)"
+    )
+    print(
+        "| thrust weight [1/N^2] | command vy [m/s] | zero action | best manoeuvre | gain of following | "
+        "its vy [m/s] | its sideways thrust [N] | its thrust penalty | its torque penalty | its max tilt [rad] |"
+    )
     print("|---|---|---|---|---|---|---|---|---|---|")
     torque_penalty = reward.TORQUE_PENALTY * (samples["torque"] ** 2).sum(-1).mean(-1)
     for weight in THRUST_WEIGHTS:
@@ -184,9 +202,11 @@ def main() -> int:
         for command_vy in COMMANDS_VY_MPS:
             rewards = mean_reward(samples, command_vy, weight)
             best = 1 + int(np.argmax(rewards[1:]))
-            print(f"| {weight:.0e} | {command_vy:.1f} | {rewards[0]:.3f} | {rewards[best]:.3f} | "
-                  f"{rewards[best] - rewards[0]:+.3f} | {vel[best, 1]:+.3f} | {labels[best][1]:.0f} | "
-                  f"{thrust_penalty[best]:.3f} | {torque_penalty[best]:.3f} | {tilt[best]:.2f} |")
+            print(
+                f"| {weight:.0e} | {command_vy:.1f} | {rewards[0]:.3f} | {rewards[best]:.3f} | "
+                f"{rewards[best] - rewards[0]:+.3f} | {vel[best, 1]:+.3f} | {labels[best][1]:.0f} | "
+                f"{thrust_penalty[best]:.3f} | {torque_penalty[best]:.3f} | {tilt[best]:.2f} |"
+            )
     return 0
 
 
