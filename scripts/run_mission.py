@@ -29,6 +29,7 @@ from rclpy.node import Node
 from rclpy.parameter import Parameter
 from std_srvs.srv import Trigger
 
+from apc_common.node_runtime import STREAM_QOS
 from apc_controller.evaluation.report import write_report
 from apc_controller.service_calls import call_with_resend
 from apc_msgs.srv import InjectFault, SetDisturbance
@@ -75,7 +76,7 @@ class MissionDriver(Node):
     def __init__(self, mission: dict) -> None:
         super().__init__("mission_driver", parameter_overrides=[Parameter("use_sim_time", value=True)])
         self.mission = mission
-        self.cmd_pub = self.create_publisher(Twist, "/cmd_vel", 10)
+        self.cmd_pub = self.create_publisher(Twist, "/cmd_vel", STREAM_QOS)
         self.disturbance = self.create_client(SetDisturbance, "/sim/set_disturbance")
         self.fault = self.create_client(InjectFault, "/sim/inject_fault")
         self.sim_reset = self.create_client(Trigger, "/sim/reset")

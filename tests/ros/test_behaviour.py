@@ -83,8 +83,8 @@ def _start(stack, probe, trained_bundle, **cmd):
 
 def _diagnostics(probe) -> dict[str, str]:
     """The key/values of apc_node's latest /diagnostics (empty before the first)."""
-    m = probe.latest("/diagnostics")
-    return {kv.key: kv.value for kv in m.status[0].values} if m else {}
+    ours = [m for m in probe.messages("/diagnostics") if m.status[0].name.startswith("apc_node")]
+    return {kv.key: kv.value for kv in ours[-1].status[0].values} if ours else {}
 
 
 def _loop_events(probe, sim) -> str:

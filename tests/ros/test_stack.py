@@ -170,14 +170,14 @@ def test_bad_inputs_are_ignored(stack, probe, bundle_path):
     inf = ActuatorCommand(
         joint_position_targets_rad=list(spec.NOMINAL_JOINT_POS_RAD), thrusts_n=[0.0, float("inf"), 0.0, 0.0]
     )
-    # One kind after the other: the rejection warning is throttled to one a second.
+    # One kind after the other for 1.5 s each: the nodes log their rejections once a second, with the last reason.
     for msg, pub in ((wrong, probe.actuator_pub), (inf, probe.actuator_pub), (nan_twist, probe.cmd_vel_pub)):
         for _ in range(30):
             pub.publish(msg)
             time.sleep(0.05)
-    sim.wait_for_line(r"rejected /apc/actuator_cmd .*12 joint targets and 4 thrusts", timeout=20)
-    sim.wait_for_line(r"rejected /apc/actuator_cmd .*non-finite", timeout=20)
-    apc.wait_for_line(r"ignored non-finite /cmd_vel", timeout=20)
+    sim.wait_for_line(r"rejected \d+ /apc/actuator_cmd messages .*12 joint targets and 4 thrusts", timeout=20)
+    sim.wait_for_line(r"rejected \d+ /apc/actuator_cmd messages .*non-finite", timeout=20)
+    apc.wait_for_line(r"ignored \d+ invalid messages .*/cmd_vel: non-finite", timeout=20)
     # A /cmd_vel that stops arriving times out (0.5 s of sim time) to a zero velocity command.
     probe.set_cmd_vel(vx=0.3)
     wait_for(lambda: probe.count("/apc/actuator_cmd") > 0, timeout=30, what="commands")

@@ -201,7 +201,9 @@ def test_build_observation_puts_each_block_in_its_slice():
     np.testing.assert_array_equal(obs[:, 13:29], f32(prev))
     np.testing.assert_array_equal(obs[:, 29:41], f32(jpos - spec.NOMINAL_JOINT_POS_RAD))
     np.testing.assert_array_equal(obs[:, 41:53], f32(0.05 * jvel))
-    np.testing.assert_array_equal(obs[:, 53:57], f32(thr / 50.0))
+    # build_observation multiplies by 1 / 50 where this divides by 50: two float64 roundings, so compare to
+    # float32 precision (the blocks above repeat the implementation's own operations and are exact)
+    np.testing.assert_allclose(obs[:, 53:57], thr / 50.0, rtol=1e-6)
     with pytest.raises(ValueError, match="joint_pos"):
         observation.build_observation(lin, ang, quat, cmd, prev, jpos[:, :11], jvel, thr)
     p = observation.build_privileged(np.array([[50.0, -25.0, 5.0]]), np.array([[1.0, 0.0, 1.0, 0.5]]))

@@ -24,6 +24,19 @@ COMMAND_QOS = QoSProfile(
     durability=QoSDurabilityPolicy.VOLATILE,
 )
 
+#: Reliable, keep-last-500: what the nodes publish every tick (sensors, ground truth, commands,
+#: estimates). Reliable, so that a default (reliable) subscriber receives them and a recorder can have
+#: what it missed resent (REP 2003: publish sensor data reliable, subscribe with the sensor-data
+#: profile); 500 samples, so that a reader stalled for a second still gets every sample resent while
+#: the lockstep simulator runs at up to ~5x real time (250 ticks/s). Writes never block on a slow
+#: reader: past 500 unacknowledged samples the oldest are dropped for it.
+STREAM_QOS = QoSProfile(
+    history=QoSHistoryPolicy.KEEP_LAST,
+    depth=500,
+    reliability=QoSReliabilityPolicy.RELIABLE,
+    durability=QoSDurabilityPolicy.VOLATILE,
+)
+
 #: Set by SIGINT/SIGTERM. The handlers only set it (never raise), so no callback is interrupted
 #: half-way; the spin loops check it at least every 0.1 s and the node exits 0.
 STOP = threading.Event()

@@ -151,19 +151,31 @@ def commands_to_action(joint_targets_rad: np.ndarray, thrusts_n: np.ndarray) -> 
     )
 
 
+def _command_values(values, what: str) -> tuple[float, ...]:
+    """A command array's values as a tuple (a tuple passes through untouched: the cheap path)."""
+    if isinstance(values, tuple):
+        return values
+    array = np.asarray(values, dtype=float)
+    if array.ndim != 1:
+        raise ValueError(f"actuator command {what} must be a flat array, got shape {array.shape}")
+    return tuple(array.tolist())
+
+
 def check_actuator_commands(joint_targets_rad, thrusts_n) -> tuple[np.ndarray, np.ndarray]:
     """(joint targets (12,), thrusts (4,)) as float arrays; ValueError naming what is wrong (sizes,
-    non-finite values). The simulator checks every command with it, whoever sends it."""
-    joint_targets_rad = np.asarray(joint_targets_rad, dtype=float)
-    thrusts_n = np.asarray(thrusts_n, dtype=float)
-    if joint_targets_rad.shape != (NUM_JOINTS,) or thrusts_n.shape != (NUM_THRUSTERS,):
+    non-finite values). The simulator checks every command with it, whoever sends it. Tuples (what
+    the raw-message reader gives) are checked before any array is made, so that rejecting a bad
+    command costs about a microsecond."""
+    joints = _command_values(joint_targets_rad, "joint targets")
+    thrusts = _command_values(thrusts_n, "thrusts")
+    if len(joints) != NUM_JOINTS or len(thrusts) != NUM_THRUSTERS:
         raise ValueError(
             f"actuator command needs {NUM_JOINTS} joint targets and {NUM_THRUSTERS} thrusts, "
-            f"got {joint_targets_rad.size} and {thrusts_n.size}"
+            f"got {len(joints)} and {len(thrusts)}"
         )
-    if not (np.all(np.isfinite(joint_targets_rad)) and np.all(np.isfinite(thrusts_n))):
+    if not (all(map(math.isfinite, joints)) and all(map(math.isfinite, thrusts))):
         raise ValueError("actuator command contains non-finite values")
-    return joint_targets_rad, thrusts_n
+    return np.array(joints), np.array(thrusts)
 
 
 def clamp_commands(joint_targets_rad: np.ndarray, thrusts_n: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

@@ -9,7 +9,9 @@ Only message filling and reading lives here: no node, no timing. Conventions (RE
 
 from __future__ import annotations
 
+import functools
 import math
+import struct
 
 import numpy as np
 from builtin_interfaces.msg import Time
@@ -144,3 +146,64 @@ def joint_state_arrays(msg) -> tuple[np.ndarray, np.ndarray]:
         joint_arrays_by_name(msg.name, msg.position, "position"),
         joint_arrays_by_name(msg.name, msg.velocity, "velocity"),
     )
+
+
+# ----------------------------------------------------------------------------------------------
+# Command messages read straight from their CDR bytes (raw subscriptions): a node rejects a flood of
+# invalid commands at a few microseconds each, where building the Python message costs ~30 us.
+# The layouts are those of the .msg files; tests/foundation/test_cdr.py checks them against rclpy.
+_CDR_HEADER_BYTES = 4  # encapsulation: 0x00, 0x01 (little endian) or 0x00 (big endian), options
+
+
+def _cdr_endian(data: bytes) -> str:
+    if len(data) < _CDR_HEADER_BYTES or data[0] != 0 or data[1] not in (0, 1):
+        raise ValueError("not a CDR-encoded message")
+    return "<" if data[1] == 1 else ">"
+
+
+def _cdr_align(pos: int, alignment: int) -> int:
+    """``pos`` rounded up so that the payload offset (after the encapsulation) is a multiple of alignment."""
+    offset = pos - _CDR_HEADER_BYTES
+    return _CDR_HEADER_BYTES + (offset + alignment - 1) // alignment * alignment
+
+
+@functools.lru_cache(maxsize=64)
+def _float64_struct(endian: str, count: int) -> struct.Struct:
+    return struct.Struct(f"{endian}{count}d")
+
+
+def _cdr_float64_sequence(data: bytes, pos: int, endian: str) -> tuple[tuple[float, ...], int]:
+    pos = _cdr_align(pos, 4)
+    if pos + 4 > len(data):
+        raise ValueError("truncated message")
+    (count,) = struct.unpack_from(endian + "I", data, pos)
+    pos += 4
+    if count:
+        pos = _cdr_align(pos, 8)
+    if pos + 8 * count > len(data):
+        raise ValueError("truncated message")
+    return _float64_struct(endian, count).unpack_from(data, pos), pos + 8 * count
+
+
+def actuator_command_from_cdr(data: bytes) -> tuple[int, tuple[float, ...], tuple[float, ...]]:
+    """(header stamp [ns], joint targets, thrusts) of a serialised apc_msgs/ActuatorCommand.
+
+    The value tuples keep the lengths on the wire (the caller checks them); ValueError for bytes that
+    are not such a message.
+    """
+    endian = _cdr_endian(data)
+    if len(data) < 16:
+        raise ValueError("truncated message")
+    sec, nanosec, frame_id_bytes = struct.unpack_from(endian + "iII", data, _CDR_HEADER_BYTES)
+    joints, pos = _cdr_float64_sequence(data, 16 + frame_id_bytes, endian)
+    thrusts, _ = _cdr_float64_sequence(data, pos, endian)
+    return sec * 1_000_000_000 + nanosec, joints, thrusts
+
+
+def velocity_command_from_cdr(data: bytes) -> np.ndarray:
+    """(vx, vy, vz [m/s], yaw rate [rad/s]) of a serialised geometry_msgs/Twist (the fields /cmd_vel uses)."""
+    endian = _cdr_endian(data)
+    if len(data) < _CDR_HEADER_BYTES + 48:
+        raise ValueError("truncated message")
+    linear_x, linear_y, linear_z, _, _, angular_z = struct.unpack_from(endian + "6d", data, _CDR_HEADER_BYTES)
+    return np.array([linear_x, linear_y, linear_z, angular_z])

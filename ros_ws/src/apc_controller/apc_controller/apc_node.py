@@ -31,18 +31,22 @@ from nav_msgs.msg import Odometry
 from rcl_interfaces.msg import SetParametersResult
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
-from rclpy.qos import qos_profile_sensor_data
+from rclpy.qos import QoSHistoryPolicy, QoSProfile, QoSReliabilityPolicy, qos_profile_sensor_data
 from sensor_msgs.msg import Imu, JointState
 from std_srvs.srv import Trigger
 
 from apc_common import robot_spec as spec
 from apc_common import ros_conversions as conv
-from apc_common.node_runtime import COMMAND_QOS, EXECUTOR_PARAMETER, Parameter, declare_parameters, run_node
+from apc_common.node_runtime import EXECUTOR_PARAMETER, STREAM_QOS, Parameter, declare_parameters, run_node
 from apc_common.observation import Proprioception
 from apc_msgs.msg import ActuatorCommand, DisturbanceEstimate, ThrustFeedback
 
 COMMAND_LOW, COMMAND_HIGH = np.array(spec.COMMAND_LOW), np.array(spec.COMMAND_HIGH)
 SENSORS = ("imu", "odom", "thrust")  # besides joint_states
+#: Invalid input messages per second from which /diagnostics reports WARN.
+REJECTED_WARN_PER_S = 10
+#: /cmd_vel queue: deep, so that a flood of invalid messages cannot push the valid ones out unseen.
+CMD_VEL_QOS = QoSProfile(history=QoSHistoryPolicy.KEEP_LAST, depth=100, reliability=QoSReliabilityPolicy.RELIABLE)
 
 
 def repo_root() -> Path:
@@ -148,6 +152,7 @@ class ApcNode(Node):
         self._cmd_vel_timed_out = True
         self._stale = False
         self._reset_history = False
+        self._last_rejection = self._last_clamp = ""
         # Statistics (since the last /diagnostics).
         self.compute_s: deque = deque(maxlen=5000)
         self.periods_s: deque = deque(maxlen=5000)
@@ -158,6 +163,7 @@ class ApcNode(Node):
             "missed_ticks": 0,
             "stale_events": 0,
             "cmd_vel_rejected": 0,
+            "cmd_vel_clamped": 0,
             "cmd_vel_timeouts": 0,
             "nonfinite_actions": 0,
             "sensor_rejected": 0,
@@ -166,10 +172,10 @@ class ApcNode(Node):
 
         # Topics. /joint_states is subscribed last: a wait set with several ready sensors hands it out last.
         sensor = qos_profile_sensor_data
-        self.pub_cmd = self.create_publisher(ActuatorCommand, "/apc/actuator_cmd", COMMAND_QOS)
-        self.pub_est = self.create_publisher(DisturbanceEstimate, "/apc/disturbance_estimate", 10)
+        self.pub_cmd = self.create_publisher(ActuatorCommand, "/apc/actuator_cmd", STREAM_QOS)
+        self.pub_est = self.create_publisher(DisturbanceEstimate, "/apc/disturbance_estimate", STREAM_QOS)
         self.pub_diag = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
-        self.create_subscription(Twist, "/cmd_vel", self._on_cmd_vel, 10)
+        self.create_subscription(Twist, "/cmd_vel", self._on_cmd_vel, CMD_VEL_QOS, raw=True)
         self.create_subscription(Imu, "/imu", self._on_imu, sensor)
         self.create_subscription(Odometry, "/odom", self._on_odom, sensor)
         self.create_subscription(ThrustFeedback, "/thrust_feedback", self._on_thrust, sensor)
@@ -204,17 +210,21 @@ class ApcNode(Node):
         response.message = "controller history and previous action cleared"
         return response
 
-    def _on_cmd_vel(self, msg: Twist) -> None:
-        cmd = np.array([msg.linear.x, msg.linear.y, msg.linear.z, msg.angular.z], dtype=float)
-        if not np.all(np.isfinite(cmd)):
+    def _on_cmd_vel(self, data: bytes) -> None:
+        # Called for every message, so a flood must cost little: read the CDR bytes directly (raw
+        # subscription), count, never log here (the 1 Hz diagnostics log the counts).
+        try:
+            cmd = conv.velocity_command_from_cdr(data)
+            if not np.all(np.isfinite(cmd)):
+                raise ValueError(f"non-finite values {cmd.tolist()}")
+        except ValueError as error:
             self.counts["cmd_vel_rejected"] += 1
-            self.get_logger().warning(f"ignored non-finite /cmd_vel {cmd.tolist()}", throttle_duration_sec=1.0)
+            self._last_rejection = f"/cmd_vel: {error}"
             return
         clamped = np.clip(cmd, COMMAND_LOW, COMMAND_HIGH)
         if not np.array_equal(clamped, cmd):
-            self.get_logger().warning(
-                f"/cmd_vel {cmd.tolist()} clamped to the trained envelope {clamped.tolist()}", throttle_duration_sec=1.0
-            )
+            self.counts["cmd_vel_clamped"] += 1
+            self._last_clamp = f"/cmd_vel {cmd.tolist()} clamped to the trained envelope {clamped.tolist()}"
         self._cmd_vel = clamped
         self._cmd_vel_time = self._now_ns()
 
@@ -223,7 +233,7 @@ class ApcNode(Node):
 
     def _reject_sensor(self, name: str, error: Exception) -> None:
         self.counts["sensor_rejected"] += 1
-        self.get_logger().warning(f"ignored /{name} message: {error}", throttle_duration_sec=1.0)
+        self._last_rejection = f"/{name}: {error}"
 
     def _on_imu(self, msg: Imu) -> None:
         try:
@@ -422,11 +432,26 @@ class ApcNode(Node):
         def pct(a, q):
             return f"{np.percentile(a, q):.3f}" if a.size else "nan"
 
+        rejected = window["cmd_vel_rejected"] + window["sensor_rejected"]
+        if rejected:
+            self.get_logger().warning(
+                f"ignored {rejected} invalid messages in the last second (last: {self._last_rejection})"
+            )
+        if window["cmd_vel_clamped"]:
+            self.get_logger().warning(
+                f"{window['cmd_vel_clamped']} /cmd_vel clamped in the last second ({self._last_clamp})"
+            )
         status = DiagnosticStatus(name="apc_node: control loop", hardware_id="apc_controller")
         if self._stale:
-            status.level, status.message = DiagnosticStatus.WARN, "sensors stale: safe output"
+            status.level, status.message = DiagnosticStatus.ERROR, "sensors stale: safe output"
+        elif window["nonfinite_actions"]:
+            status.level, status.message = DiagnosticStatus.ERROR, "policy produced non-finite actions: safe output"
         elif window["deadline_misses"]:
             status.level, status.message = DiagnosticStatus.WARN, f"{window['deadline_misses']} deadline misses"
+        elif window["missed_ticks"]:
+            status.level, status.message = DiagnosticStatus.WARN, f"{window['missed_ticks']} sensor ticks missed"
+        elif rejected >= REJECTED_WARN_PER_S:
+            status.level, status.message = DiagnosticStatus.WARN, f"{rejected} invalid input messages in 1 s"
         elif not window["steps"]:
             status.level, status.message = DiagnosticStatus.WARN, "no control steps (no sensors?)"
         else:

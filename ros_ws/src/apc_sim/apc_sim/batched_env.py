@@ -114,6 +114,7 @@ class BatchedAmphibiousEnv:
         self.joint_targets_rad = np.tile(spec.NOMINAL_JOINT_POS_RAD, (n, 1))
         self.thrust_cmd_n = np.zeros((n, spec.NUM_THRUSTERS))
         self.nonfinite_action_count = 0
+        self.instability_count = 0  # steps MuJoCo could not integrate (those envs were reset)
         self.obs = np.zeros((n, observation.OBS_DIM), dtype=np.float32)
         self.privileged = np.zeros((n, observation.PRIVILEGED_DIM), dtype=np.float32)
         self.last_reward_terms: dict[str, np.ndarray] = {}
@@ -306,6 +307,7 @@ class BatchedAmphibiousEnv:
             sensordata=self._sensor_out,
         )
         self._prev_lin_vel_world[:] = self.state[:, self._qvel][:, :3]
+        start_time_s = self.state[:, 0].copy()
         self.state[:] = self._state_out[:, -1]
         self._lin_accel_world = (self.state[:, self._qvel][:, :3] - self._prev_lin_vel_world) / spec.POLICY_DT_S
         self.episode_step += 1
@@ -325,7 +327,11 @@ class BatchedAmphibiousEnv:
         )
         self.last_reward_terms = terms
         roll, pitch = observation.roll_pitch(true.quat_wxyz)
-        unstable = ~np.all(np.isfinite(self.state[:, self._qvel]), axis=1)
+        # MuJoCo resets a diverging simulation to the model's initial state (time 0) and carries on: the
+        # clock not having advanced by the tick shows it, as non-finite velocities show the rest.
+        reset_by_mujoco = self.state[:, 0] < start_time_s + 0.5 * spec.POLICY_DT_S
+        unstable = ~np.all(np.isfinite(self.state[:, self._qvel]), axis=1) | reset_by_mujoco
+        self.instability_count += int(unstable.sum())
         terminated = (
             (np.abs(roll) > self.cfg.termination_angle_rad)
             | (np.abs(pitch) > self.cfg.termination_angle_rad)
@@ -339,6 +345,7 @@ class BatchedAmphibiousEnv:
             "episode_step": self.episode_step.copy(),
             "base_lin_vel_mps": true.base_lin_vel_mps,  # before any auto-reset
             "base_ang_vel_radps": true.base_ang_vel_radps,
+            "unstable": unstable,
         }
 
         alive = np.flatnonzero(~done)

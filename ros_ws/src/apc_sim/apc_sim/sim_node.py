@@ -27,20 +27,30 @@ import sys
 import time
 
 import numpy as np
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from nav_msgs.msg import Odometry
 from rcl_interfaces.msg import SetParametersResult
+from rclpy.clock import Clock, ClockType
 from rclpy.executors import Executor
 from rclpy.node import Node
-from rclpy.qos import QoSDurabilityPolicy, QoSHistoryPolicy, QoSProfile, QoSReliabilityPolicy, qos_profile_sensor_data
-from rosgraph_msgs.msg import Clock
+from rclpy.qos import QoSDurabilityPolicy, QoSHistoryPolicy, QoSProfile, QoSReliabilityPolicy
+from rosgraph_msgs.msg import Clock as ClockMsg
 from sensor_msgs.msg import Imu, JointState
 from std_srvs.srv import Trigger
 
 from apc_common import robot_spec as spec
 from apc_common import ros_conversions as conv
-from apc_common.node_runtime import COMMAND_QOS, EXECUTOR_PARAMETER, Parameter, declare_parameters, run_node, running
+from apc_common.node_runtime import (
+    EXECUTOR_PARAMETER,
+    STREAM_QOS,
+    Parameter,
+    declare_parameters,
+    run_node,
+    running,
+)
 from apc_msgs.msg import ActuatorCommand, SimGroundTruth, ThrustFeedback
 from apc_msgs.srv import InjectFault, SetDisturbance
+from apc_sim import world_processes as world
 from apc_sim.simulator import (
     Simulator,
     check_current,
@@ -60,6 +70,18 @@ CLOCK_QOS = QoSProfile(
 )
 
 MODES = ("lockstep", "realtime")
+#: The command subscription: reliable with a deep queue, so that a flood of rogue messages on the topic
+#: (rejected cheaply, one by one) cannot push the controller's command for the tick out before it is taken.
+COMMAND_SUBSCRIPTION_QOS = QoSProfile(
+    history=QoSHistoryPolicy.KEEP_LAST,
+    depth=1000,
+    reliability=QoSReliabilityPolicy.RELIABLE,
+    durability=QoSDurabilityPolicy.VOLATILE,
+)
+#: Event counters, reported on /diagnostics (totals and per 1 s window).
+COUNTS = ("ticks", "commands_received", "commands_rejected", "stale_commands", "watchdog_trips", "instabilities")
+#: Rejected commands per second from which /diagnostics reports WARN.
+REJECTED_WARN_PER_S = 10
 
 
 def _service(handler):
@@ -107,7 +129,7 @@ PARAMETERS: tuple[Parameter, ...] = (
         0.0,
         "random disturbance process: each world axis uniform in [-F, F] N, new every 4 s (0 = none)",
         low=0.0,
-        high=1000.0,
+        high=world.DISTURBANCE_LIMIT_N,
     ),
     Parameter("fault_probability", 0.0, "random thruster faults: probability per thruster per 4 s", low=0.0, high=1.0),
     Parameter("water_current", [0.0, 0.0, 0.0], "uniform water current, odom frame [m/s] (3 floats)"),
@@ -162,18 +184,22 @@ class SimNode(Node):
         self._last_cmd_tick: int | None = None  # tick at which the last valid command arrived
         self._cmd_for_tick = False
         self._watchdog_tripped = False
-        self.commands_received = 0
-        self.commands_rejected = 0
+        self.counts = {name: 0 for name in COUNTS}
+        self._window_counts = dict(self.counts)
+        self._last_rejection = ""
 
         # Topics.
-        sensor = qos_profile_sensor_data
-        self.pub_clock = self.create_publisher(Clock, "/clock", CLOCK_QOS)
-        self.pub_truth = self.create_publisher(SimGroundTruth, "/sim/ground_truth", 10)
-        self.pub_imu = self.create_publisher(Imu, "/imu", sensor)
-        self.pub_odom = self.create_publisher(Odometry, "/odom", sensor)
-        self.pub_thrust = self.create_publisher(ThrustFeedback, "/thrust_feedback", sensor)
-        self.pub_joints = self.create_publisher(JointState, "/joint_states", sensor)
-        self.create_subscription(ActuatorCommand, "/apc/actuator_cmd", self._on_command, COMMAND_QOS)
+        self.pub_clock = self.create_publisher(ClockMsg, "/clock", CLOCK_QOS)
+        self.pub_truth = self.create_publisher(SimGroundTruth, "/sim/ground_truth", STREAM_QOS)
+        self.pub_imu = self.create_publisher(Imu, "/imu", STREAM_QOS)
+        self.pub_odom = self.create_publisher(Odometry, "/odom", STREAM_QOS)
+        self.pub_thrust = self.create_publisher(ThrustFeedback, "/thrust_feedback", STREAM_QOS)
+        self.pub_joints = self.create_publisher(JointState, "/joint_states", STREAM_QOS)
+        self.create_subscription(
+            ActuatorCommand, "/apc/actuator_cmd", self._on_command, COMMAND_SUBSCRIPTION_QOS, raw=True
+        )
+        self.pub_diag = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
+        self.create_timer(1.0, self._report, clock=Clock(clock_type=ClockType.STEADY_TIME))
         self.create_service(Trigger, "/sim/reset", self._on_reset)
         self.create_service(InjectFault, "/sim/inject_fault", self._on_inject_fault)
         self.create_service(SetDisturbance, "/sim/set_disturbance", self._on_set_disturbance)
@@ -224,7 +250,7 @@ class SimNode(Node):
     # Messages
     def _init_messages(self) -> None:
         noise = self.sim.noise
-        self._msg_clock = Clock()
+        self._msg_clock = ClockMsg()
         self._msg_joints = JointState()
         self._msg_joints.header.frame_id = spec.BASE_FRAME
         self._msg_joints.name = list(spec.JOINT_NAMES)
@@ -298,39 +324,58 @@ class SimNode(Node):
 
     # ------------------------------------------------------------------------------------------
     # Commands, watchdog, stepping
-    def _on_command(self, msg: ActuatorCommand) -> None:
+    def _on_command(self, data: bytes) -> None:
+        # Called for every message, so a flood of bad ones must cost little: read the CDR bytes
+        # directly (raw subscription), count, never log here (the 1 Hz report logs the counts).
         try:
-            joints, thrusts = spec.check_actuator_commands(msg.joint_position_targets_rad, msg.thrusts_n)
+            stamp_ns, joints, thrusts = conv.actuator_command_from_cdr(data)
+            joints, thrusts = spec.check_actuator_commands(joints, thrusts)
+            stamp_tick = self._command_tick(stamp_ns)
         except ValueError as error:
-            self.commands_rejected += 1
-            self.get_logger().warning(
-                f"rejected /apc/actuator_cmd ({error}); holding the last valid command "
-                f"[{self.commands_rejected} rejected so far]",
-                throttle_duration_sec=1.0,
-            )
+            self.counts["commands_rejected"] += 1
+            self._last_rejection = str(error)
             return
         self._held_joint, self._held_thrust = joints, thrusts  # the simulator clamps them to the limits
-        self.commands_received += 1
-        self._last_cmd_tick = self.tick
+        self.counts["commands_received"] += 1
+        self._last_cmd_tick = stamp_tick
         if self._watchdog_tripped:
             self._watchdog_tripped = False
             self.get_logger().info("actuator commands resumed: watchdog released")
-        stamp_ns = conv.time_to_ns(msg.header.stamp)
-        tick_ns = self.tick * conv.NANOSECONDS_PER_TICK
-        if stamp_ns >= tick_ns or stamp_ns == 0:  # older stamps: a late reply, held but not this tick's
+        if stamp_tick == self.tick:  # the reply to the tick being served (a late reply is held, no more)
             self._cmd_for_tick = True
 
+    def _command_tick(self, stamp_ns: int) -> int:
+        """The tick a command answers: its stamp's (0 = unstamped: the current tick). ValueError for a
+        stamp that is negative, ahead of the simulator, or older than the watchdog allows."""
+        if stamp_ns == 0:
+            return self.tick
+        if stamp_ns < 0:
+            raise ValueError(f"negative stamp {stamp_ns * 1e-9:.3f} s")
+        stamp_tick = round(stamp_ns / conv.NANOSECONDS_PER_TICK)
+        if stamp_tick > self.tick:
+            raise ValueError(
+                f"stamp {stamp_ns * 1e-9:.3f} s is ahead of the simulator ({self.tick * spec.POLICY_DT_S:.3f} s)"
+            )
+        if self._watchdog_expired(self.tick - stamp_tick):
+            self.counts["stale_commands"] += 1
+            raise ValueError(f"stale stamp {stamp_ns * 1e-9:.3f} s (sim time {self.tick * spec.POLICY_DT_S:.3f} s)")
+        return stamp_tick
+
+    def _watchdog_expired(self, age_ticks: int) -> bool:
+        """Whether a command ``age_ticks`` old is past the watchdog (a command for this tick never is)."""
+        return age_ticks > 0 and age_ticks * spec.POLICY_DT_S >= self._p["watchdog_timeout_s"] - 1e-9
+
     def _command_to_apply(self) -> tuple[np.ndarray, np.ndarray]:
-        timeout_ticks = self._p["watchdog_timeout_s"] / spec.POLICY_DT_S
         if self._last_cmd_tick is None:
             return spec.NOMINAL_JOINT_POS_RAD, np.zeros(spec.NUM_THRUSTERS)
-        if self.tick - self._last_cmd_tick > timeout_ticks + 1e-9:
+        age_ticks = self.tick - self._last_cmd_tick
+        if self._watchdog_expired(age_ticks):
             if not self._watchdog_tripped:
                 self._watchdog_tripped = True
+                self.counts["watchdog_trips"] += 1
                 self.get_logger().warning(
-                    f"watchdog: no valid /apc/actuator_cmd for "
-                    f"{(self.tick - self._last_cmd_tick) * spec.POLICY_DT_S:.2f} s of sim time: zero thrust, "
-                    f"joints held at the nominal pose"
+                    f"watchdog: no valid /apc/actuator_cmd for {age_ticks * spec.POLICY_DT_S:.2f} s of sim time: "
+                    "zero thrust, joints held at the nominal pose"
                 )
             return spec.NOMINAL_JOINT_POS_RAD, np.zeros(spec.NUM_THRUSTERS)
         return self._held_joint, self._held_thrust
@@ -338,10 +383,49 @@ class SimNode(Node):
     def advance(self) -> None:
         """Step the physics one tick with the command the watchdog allows, then publish the new state."""
         joints, thrusts = self._command_to_apply()
-        self.sim.apply_command(joints, thrusts)
+        if not self.sim.apply_command(joints, thrusts):
+            self.counts["instabilities"] += 1
+            self.get_logger().error(
+                "MuJoCo reported an unstable simulation (forces beyond what the model can integrate): the robot "
+                f"is back at its seeded initial state [{self.counts['instabilities']} so far]"
+            )
+        self.counts["ticks"] += 1
         self.tick += 1
         self._cmd_for_tick = False
         self.publish_state()
+
+    # ------------------------------------------------------------------------------------------
+    # Reporting: counts, not per-message logs, so that a flood of bad input costs almost nothing
+    def _report(self) -> None:
+        window = {k: self.counts[k] - self._window_counts[k] for k in self.counts}
+        self._window_counts = dict(self.counts)
+        if window["commands_rejected"]:
+            self.get_logger().warning(
+                f"rejected {window['commands_rejected']} /apc/actuator_cmd messages in the last second "
+                f"(last: {self._last_rejection}); holding the last valid command"
+            )
+        status = DiagnosticStatus(name="sim_node: simulation", hardware_id="apc_sim")
+        if self._watchdog_tripped:
+            status.level, status.message = DiagnosticStatus.ERROR, "watchdog: no valid actuator command"
+        elif window["instabilities"]:
+            status.level, status.message = DiagnosticStatus.ERROR, "unstable simulation reset"
+        elif window["commands_rejected"] >= REJECTED_WARN_PER_S:
+            status.level = DiagnosticStatus.WARN
+            status.message = f"{window['commands_rejected']} actuator commands rejected in 1 s"
+        else:
+            status.level, status.message = DiagnosticStatus.OK, "ok"
+        values = {
+            "mode": self.mode,
+            "sim_time_s": f"{self.tick * spec.POLICY_DT_S:.2f}",
+            "watchdog_tripped": "true" if self._watchdog_tripped else "false",
+            "last_rejection": self._last_rejection,
+        }
+        values.update({f"{k}_total": str(v) for k, v in self.counts.items()})
+        values.update({f"{k}_in_window": str(v) for k, v in window.items()})
+        status.values = [KeyValue(key=k, value=v) for k, v in values.items()]
+        msg = DiagnosticArray(status=[status])
+        msg.header.stamp = self.get_clock().now().to_msg()
+        self.pub_diag.publish(msg)
 
     # ------------------------------------------------------------------------------------------
     # Services

@@ -9,7 +9,6 @@ terminates). The random disturbance and fault processes are those of training, o
 
 from __future__ import annotations
 
-import json
 import math
 from dataclasses import dataclass
 from pathlib import Path
@@ -45,18 +44,9 @@ def make_sim_env_config(
 
 
 def load_scenario(path: str | Path) -> world.Scenario:
-    """A Scenario from a YAML or JSON file with Scenario.from_dict keys."""
-    path = Path(path)
-    text = path.read_text()
-    if path.suffix == ".json":
-        data = json.loads(text)
-    else:
-        import yaml
-
-        data = yaml.safe_load(text)
-    if not isinstance(data, dict):
-        raise ValueError(f"scenario file {path} must hold a mapping of Scenario keys")
-    return world.Scenario.from_dict(data)
+    """A Scenario from a YAML or JSON file with Scenario.from_dict keys; a malformed file is a one-line
+    ValueError naming the file and the problem (see :meth:`~apc_sim.world_processes.Scenario.from_file`)."""
+    return world.Scenario.from_file(path)
 
 
 def default_scenario() -> world.Scenario:
@@ -73,10 +63,23 @@ def check_current(current_mps) -> tuple[float, float, float]:
 
 
 def check_disturbance_max(disturbance_max_n: float) -> float:
-    """The random disturbance bound [N]; ValueError unless finite and >= 0."""
-    if not (math.isfinite(disturbance_max_n) and disturbance_max_n >= 0):
-        raise ValueError(f"disturbance_max_n must be a finite value >= 0, got {disturbance_max_n}")
+    """The random disturbance bound [N]; ValueError unless finite and in [0, world.DISTURBANCE_LIMIT_N]."""
+    if not (math.isfinite(disturbance_max_n) and 0 <= disturbance_max_n <= world.DISTURBANCE_LIMIT_N):
+        raise ValueError(f"disturbance_max_n must be in [0, {world.DISTURBANCE_LIMIT_N:g}] N, got {disturbance_max_n}")
     return float(disturbance_max_n)
+
+
+def check_disturbance_force(force_world_n) -> np.ndarray:
+    """A held disturbance force [N] as (3,); ValueError unless 3 finite values within the limit per axis."""
+    force = np.asarray(force_world_n, dtype=float)
+    if force.shape != (3,) or not np.all(np.isfinite(force)):
+        raise ValueError(f"disturbance force must be 3 finite values [N], got {np.asarray(force_world_n).tolist()}")
+    if np.abs(force).max() > world.DISTURBANCE_LIMIT_N:
+        raise ValueError(
+            f"disturbance force {force.tolist()} N exceeds the simulator's limit of "
+            f"{world.DISTURBANCE_LIMIT_N:g} N per axis"
+        )
+    return force
 
 
 def check_fault_probability(fault_probability: float) -> float:
@@ -141,14 +144,19 @@ class Simulator:
 
     # ------------------------------------------------------------------------------------------
     # Acting
-    def apply_command(self, joint_targets_rad: np.ndarray, thrusts_n: np.ndarray) -> None:
+    def apply_command(self, joint_targets_rad: np.ndarray, thrusts_n: np.ndarray) -> bool:
         """Advance one tick under physical commands (12 joint targets [rad], 4 thrusts [N]).
 
         Values are clamped to the joint range and the thrust limits; ValueError for wrong sizes or
-        non-finite values (nothing is stepped then).
+        non-finite values (nothing is stepped then). Returns False when MuJoCo could not integrate the
+        tick (unstable): the robot is then back at the seeded initial state, as after :meth:`reset`.
         """
         joint_targets_rad, thrusts_n = spec.check_actuator_commands(joint_targets_rad, thrusts_n)
-        self._env.step_commands(joint_targets_rad, thrusts_n)
+        *_, info = self._env.step_commands(joint_targets_rad, thrusts_n)
+        if info["unstable"][0]:
+            self.reset()
+            return False
+        return True
 
     def set_current(self, current_mps) -> None:
         """A uniform water current [m/s] in the odom frame (3 finite values)."""
@@ -163,8 +171,8 @@ class Simulator:
         one-line description of what now acts."""
         env = self._env
         if force_world_n is not None:
-            force = np.asarray(force_world_n, dtype=float)
-            env.set_disturbance(force)  # ValueError for a non-finite force
+            force = check_disturbance_force(force_world_n)
+            env.set_disturbance(force)
             return f"constant disturbance {force.tolist()} N (odom frame) at the trunk centre"
         env.set_disturbance(None)
         if env.scenario is None or env.scenario.random_disturbances:

@@ -6,12 +6,180 @@ Random processes run per environment on the policy-step clock of that environmen
 
 from __future__ import annotations
 
+import difflib
+import json
+import math
+import numbers
+import reprlib
+from collections.abc import Callable
 from dataclasses import dataclass, field
+from pathlib import Path
 
 import numpy as np
 
 from apc_common import robot_spec as spec
 from apc_sim.env_config import EnvConfig
+
+#: The event lists of a scenario file, each with the shape of one entry (for the error messages).
+SCENARIO_EVENT_KEYS = {
+    "disturbances": "[time_s, [fx, fy, fz]]",
+    "faults": "[time_s, thruster_index, health]",
+    "commands": "[time_s, [vx, vy, vz, yaw_rate]]",
+}
+#: The boolean flags of a scenario file: which random processes still run.
+SCENARIO_FLAG_KEYS = ("random_disturbances", "random_faults", "random_commands")
+#: Keys a mission file of scripts/missions/ adds for scripts/run_mission.py. They are accepted (and checked)
+#: so that one mission file also serves as sim_node's scenario_file; the Scenario does not use them.
+MISSION_KEYS = ("description", "duration_s")
+SCENARIO_KEYS = (*SCENARIO_EVENT_KEYS, *SCENARIO_FLAG_KEYS, *MISSION_KEYS)
+
+# Values quoted in error messages stay short and on one line (repr escapes newlines).
+_short = reprlib.Repr()
+_short.maxstring, _short.maxother, _short.maxlist, _short.maxtuple, _short.maxdict = 40, 40, 6, 6, 6
+
+#: The largest disturbance force per world axis [N] the simulator accepts, scripted, random or by
+#: service: 20 times the paper's 50 N, about twice the robot's weight (~500 N) and eight times its
+#: total thrust. MuJoCo integrates the robot stably up to it (tests/reliability/test_absurd_values.py
+#: holds 1000 N on every axis); far beyond it (1e9 N) the integration diverges.
+DISTURBANCE_LIMIT_N: float = 1000.0
+
+
+def _show(value: object) -> str:
+    """``value`` for an error message: a short one-line repr with its type."""
+    return f"{' '.join(_short.repr(value).split())} ({type(value).__name__})"
+
+
+def _number(value: object, where: str, what: str) -> float:
+    """``value`` as a finite float; ValueError naming ``where`` and ``what`` otherwise (a bool is no number)."""
+    if isinstance(value, bool) or not isinstance(value, numbers.Real):
+        raise ValueError(f"{where}: {what} must be a number, got {_show(value)}")
+    try:
+        number = float(value)
+    except OverflowError:  # an int beyond float range
+        number = math.inf
+    if not math.isfinite(number):
+        raise ValueError(f"{where}: {what} must be finite, got {_short.repr(value)}")
+    return number
+
+
+def _time(value: object, where: str) -> float:
+    """An event time [s]: finite and >= 0, since events play on the episode clock, which starts at 0."""
+    time_s = _number(value, where, "time")
+    if time_s < 0:
+        raise ValueError(f"{where}: time must be >= 0 s (the episode clock starts at 0), got {time_s}")
+    return time_s
+
+
+def _vector(value: object, names: tuple[str, ...], where: str, what: str) -> tuple[float, ...]:
+    """One finite float per name of ``names`` (a list such as [fx, fy, fz])."""
+    if not isinstance(value, (list, tuple, np.ndarray)) or np.ndim(value) != 1 or len(value) != len(names):
+        raise ValueError(
+            f"{where}: {what} must be a list of {len(names)} numbers [{', '.join(names)}], got {_show(value)}"
+        )
+    return tuple(_number(v, where, f"{what} {name}") for name, v in zip(names, value))
+
+
+def _entry(value: object, size: int, where: str, key: str) -> tuple | list:
+    """One event: a list of ``size`` items in the shape of ``SCENARIO_EVENT_KEYS[key]``."""
+    if not isinstance(value, (list, tuple)) or len(value) != size:
+        raise ValueError(f"{where}: an entry of {key} must be {SCENARIO_EVENT_KEYS[key]}, got {_show(value)}")
+    return value
+
+
+def _disturbance(value: object, where: str) -> tuple[float, tuple[float, float, float]]:
+    time_s, force = _entry(value, 2, where, "disturbances")
+    force = _vector(force, ("fx", "fy", "fz"), where, "force")
+    if max(abs(f) for f in force) > DISTURBANCE_LIMIT_N:
+        raise ValueError(f"{where}: force {list(force)} N exceeds the limit of {DISTURBANCE_LIMIT_N:g} N per axis")
+    return _time(time_s, where), force
+
+
+def _fault(value: object, where: str) -> tuple[float, int, float]:
+    time_s, index, health = _entry(value, 3, where, "faults")
+    time_s = _time(time_s, where)
+    last = spec.NUM_THRUSTERS - 1
+    bad_index = ValueError(f"{where}: thruster index must be an integer 0..{last}, got {_show(index)}")
+    if isinstance(index, bool) or not isinstance(index, numbers.Real):
+        raise bad_index
+    try:
+        integral = float(index).is_integer()
+    except OverflowError:
+        integral = False
+    if not integral or not 0 <= index <= last:
+        raise bad_index
+    health = _number(health, where, "health")
+    if not 0.0 <= health <= 1.0:
+        raise ValueError(f"{where}: health must be in [0, 1] (0 failed, 1 healthy), got {health}")
+    return time_s, int(index), health
+
+
+def _command(value: object, where: str) -> tuple[float, tuple[float, float, float, float]]:
+    time_s, command = _entry(value, 2, where, "commands")
+    return _time(time_s, where), _vector(command, ("vx", "vy", "vz", "yaw_rate"), where, "command")
+
+
+_EVENT_PARSERS: dict[str, Callable[[object, str], tuple]] = {
+    "disturbances": _disturbance,
+    "faults": _fault,
+    "commands": _command,
+}
+
+
+def _events(value: object, key: str, source: str) -> list[tuple]:
+    """The checked, normalised events of list ``key``; ValueError naming ``source``, key and entry."""
+    if not isinstance(value, (list, tuple)):
+        raise ValueError(
+            f"{source}: {key} must be a list of {SCENARIO_EVENT_KEYS[key]} entries ([] for none), got {_show(value)}"
+        )
+    return [_EVENT_PARSERS[key](entry, f"{source}: {key}[{k}]") for k, entry in enumerate(value)]
+
+
+def _check_keys(data: dict, source: str) -> None:
+    """ValueError for the first key a scenario does not know, suggesting the closest known key."""
+    for key in data:
+        if key in SCENARIO_KEYS:
+            continue
+        close = difflib.get_close_matches(str(key), SCENARIO_KEYS, n=1)
+        hint = f"did you mean {close[0]!r}? " if close else ""
+        raise ValueError(f"{source}: unknown key {_short.repr(key)} ({hint}known keys: {', '.join(SCENARIO_KEYS)})")
+
+
+def _check_mission_keys(data: dict, source: str) -> None:
+    """The mission-only keys, when present, have the types scripts/run_mission.py reads."""
+    if "description" in data and not isinstance(data["description"], str):
+        raise ValueError(f"{source}: description must be a string, got {_show(data['description'])}")
+    if "duration_s" in data and _number(data["duration_s"], source, "duration_s") <= 0:
+        raise ValueError(f"{source}: duration_s must be > 0, got {data['duration_s']}")
+
+
+def _one_line(text: str) -> str:
+    return " ".join(str(text).split())
+
+
+def _parse_text(text: str, path: Path, source: str) -> object:
+    """The data of a JSON (suffix .json) or YAML file; syntax errors as ValueError with line and column."""
+    if path.suffix.lower() == ".json":
+        try:
+            return json.loads(text)
+        except json.JSONDecodeError as error:
+            raise ValueError(
+                f"{source}: invalid JSON at line {error.lineno}, column {error.colno}: {error.msg}"
+            ) from error
+    import yaml  # only scenario files need it, not the training workers that import this module
+
+    try:
+        return yaml.safe_load(text)
+    except yaml.MarkedYAMLError as error:
+        mark = error.problem_mark or error.context_mark
+        at = f" at line {mark.line + 1}, column {mark.column + 1}" if mark is not None else ""
+        problem = _one_line(error.problem or error.context or "syntax error")
+        context = ""
+        if error.context and error.problem and error.context_mark is not None:
+            start = error.context_mark
+            context = f" ({_one_line(error.context)} started at line {start.line + 1}, column {start.column + 1})"
+        raise ValueError(f"{source}: invalid YAML{at}: {problem}{context}") from error
+    except yaml.YAMLError as error:
+        raise ValueError(f"{source}: invalid YAML: {_one_line(error)}") from error
 
 
 @dataclass
@@ -30,39 +198,50 @@ class Scenario:
     random_faults: bool = False
     random_commands: bool = False
 
-    def validate(self) -> None:
-        """Raise ValueError naming the first malformed disturbance, fault or command event."""
-        for time_s, force in self.disturbances:
-            if len(force) != 3 or not np.all(np.isfinite(force)) or not np.isfinite(time_s):
-                raise ValueError(f"scenario disturbance must be (time_s, (fx, fy, fz)), got {(time_s, force)}")
-        for time_s, index, health in self.faults:
-            if (
-                not np.isfinite(time_s)
-                or not (0 <= index < spec.NUM_THRUSTERS)
-                or int(index) != index
-                or not (0.0 <= health <= 1.0)
-            ):
-                raise ValueError(
-                    f"scenario fault needs a finite time, an integer thruster index 0..3 and "
-                    f"health in [0, 1], got {(time_s, index, health)}"
-                )
-        for time_s, command in self.commands:
-            if len(command) != 4 or not np.all(np.isfinite(command)) or not np.isfinite(time_s):
-                raise ValueError(f"scenario command must be (time_s, (vx, vy, vz, yaw_rate)), got {(time_s, command)}")
+    def validate(self, source: str = "scenario") -> None:
+        """Raise ValueError naming the first malformed disturbance, fault or command event: times must be
+        finite and >= 0, forces 3 and commands 4 finite numbers, thruster indices integers 0..3, health in
+        [0, 1]."""
+        for key in SCENARIO_EVENT_KEYS:
+            _events(getattr(self, key), key, source)
 
     @classmethod
-    def from_dict(cls, data: dict) -> "Scenario":
-        """Build from plain data (e.g. a YAML/JSON scenario file)."""
-        scenario = cls(
-            disturbances=[(float(t), tuple(map(float, f))) for t, f in data.get("disturbances", [])],
-            faults=[(float(t), int(i), float(h)) for t, i, h in data.get("faults", [])],
-            commands=[(float(t), tuple(map(float, c))) for t, c in data.get("commands", [])],
-            random_disturbances=bool(data.get("random_disturbances", False)),
-            random_faults=bool(data.get("random_faults", False)),
-            random_commands=bool(data.get("random_commands", False)),
-        )
-        scenario.validate()
-        return scenario
+    def from_dict(cls, data: object, source: str = "scenario") -> Scenario:
+        """Build from plain data (e.g. a YAML/JSON scenario file), checked against the scenario schema.
+
+        ``data`` must be a mapping of :data:`SCENARIO_KEYS`; ValueError (one line, starting with
+        ``source``) names the first unknown key (with the closest known one), wrong type or bad entry.
+        """
+        if data is None:
+            raise ValueError(f"{source}: is empty (expected a mapping of scenario keys: {', '.join(SCENARIO_KEYS)})")
+        if not isinstance(data, dict):
+            raise ValueError(
+                f"{source}: must be a mapping of scenario keys ({', '.join(SCENARIO_KEYS)}), got {_show(data)}"
+            )
+        _check_keys(data, source)
+        _check_mission_keys(data, source)
+        events = {key: _events(data.get(key, []), key, source) for key in SCENARIO_EVENT_KEYS}
+        flags = {}
+        for key in SCENARIO_FLAG_KEYS:
+            flags[key] = data.get(key, False)
+            if not isinstance(flags[key], bool):
+                raise ValueError(f"{source}: {key} must be true or false, got {_show(flags[key])}")
+        return cls(**events, **flags)
+
+    @classmethod
+    def from_file(cls, path: str | Path) -> Scenario:
+        """Load a scenario file: JSON when its suffix is .json, else YAML, with :meth:`from_dict`'s keys.
+
+        Every problem (unreadable file, syntax error with its line, schema violation) is a one-line
+        ValueError that starts with ``scenario file <path>``.
+        """
+        path = Path(path)
+        source = f"scenario file {path}"
+        try:
+            text = path.read_text(encoding="utf-8")
+        except (OSError, UnicodeDecodeError) as error:
+            raise ValueError(f"{source}: cannot read it ({_one_line(error)})") from error
+        return cls.from_dict(_parse_text(text, path, source), source)
 
 
 def sample_commands(rng: np.random.Generator, cfg: EnvConfig, count: int) -> np.ndarray:

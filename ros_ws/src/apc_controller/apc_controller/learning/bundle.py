@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import hashlib
 import json
+import reprlib
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -28,6 +29,32 @@ from apc_controller.learning.models import APCActor, Predictor, StudentEncoder
 BUNDLE_FORMAT = "apc-policy-bundle/1"
 WEIGHTS_FILE = "weights.safetensors"
 MANIFEST_FILE = "manifest.json"
+
+
+#: The policy kinds a manifest may declare: "apc" (student encoder and predictor, latent_dim > 0) and
+#: "ppo" (the domain-randomisation baseline: no latent, no student, no predictor).
+KNOWN_KINDS = ("apc", "ppo")
+#: The observation groups an actor may read: those of the training env (and of :func:`dummy_observations`).
+OBSERVATION_GROUPS = ("policy", "privileged")
+#: The keys of a manifest's actor_cfg: APCActor's constructor arguments, plus the class name rsl-rl recorded.
+ACTOR_CFG_KEYS = (
+    "class_name",
+    "hidden_dims",
+    "activation",
+    "obs_normalization",
+    "distribution_cfg",
+    "latent_dim",
+    "encoder_hidden_dims",
+)
+#: The output distributions actor_cfg.distribution_cfg may name. rsl-rl imports whatever its class_name
+#: says and the weights' hash does not cover the manifest, so only these rsl-rl classes are allowed.
+DISTRIBUTIONS = ("GaussianDistribution", "HeteroscedasticGaussianDistribution", "BetaDistribution")
+#: Bound on latent and layer sizes (the student's own bound): a damaged size must not allocate gigabytes.
+MAX_LAYER_SIZE = 4096
+
+# Values quoted in error messages stay short and on one line.
+_short = reprlib.Repr()
+_short.maxstring, _short.maxother, _short.maxlist, _short.maxdict, _short.maxlevel = 40, 40, 6, 6, 3
 
 
 class BundleError(ValueError):
@@ -69,6 +96,122 @@ def interface_differences(recorded: object) -> list[str]:
 
 def _sha256(path: Path) -> str:
     return hashlib.sha256(path.read_bytes()).hexdigest()
+
+
+def _one_line(error: BaseException) -> str:
+    return " ".join(str(error).split())
+
+
+def _field_error(path: Path, field: str, problem: str, *value: object) -> BundleError:
+    """A BundleError naming the bundle, the manifest field and the problem (and the bad value, if given)."""
+    got = f", got {_short.repr(value[0])} ({type(value[0]).__name__})" if value else ""
+    return BundleError(f"policy bundle {path}: manifest field {field!r} {problem}{got}")
+
+
+def _required(manifest: dict, field: str, path: Path) -> object:
+    if field not in manifest:
+        raise _field_error(path, field, "is missing")
+    return manifest[field]
+
+
+def _size(value: object, field: str, path: Path, minimum: int) -> int:
+    """An int in [minimum, MAX_LAYER_SIZE] (JSON floats and booleans are refused, not truncated)."""
+    if type(value) is not int or not minimum <= value <= MAX_LAYER_SIZE:
+        raise _field_error(path, field, f"must be an int in [{minimum}, {MAX_LAYER_SIZE}]", value)
+    return value
+
+
+def _layer_sizes(value: object, field: str, path: Path) -> list[int]:
+    if not isinstance(value, list) or not 1 <= len(value) <= 8:
+        raise _field_error(path, field, "must be a list of 1 to 8 layer sizes", value)
+    return [_size(size, f"{field}[{k}]", path, 1) for k, size in enumerate(value)]
+
+
+def _flag(manifest: dict, field: str, path: Path) -> bool:
+    value = _required(manifest, field, path)
+    if not isinstance(value, bool):
+        raise _field_error(path, field, "must be true or false", value)
+    return value
+
+
+def _obs_groups(value: object, path: Path) -> dict:
+    """obs_groups: a dict whose "actor" entry (the groups the policy reads) lists known groups."""
+    if not isinstance(value, dict):
+        raise _field_error(path, "obs_groups", "must be a dict of observation group lists", value)
+    actor = value.get("actor")
+    if (
+        not isinstance(actor, list)
+        or not actor
+        or not all(isinstance(group, str) and group in OBSERVATION_GROUPS for group in actor)
+    ):
+        raise _field_error(
+            path, "obs_groups.actor", f"must be a non-empty list of groups from {list(OBSERVATION_GROUPS)}", actor
+        )
+    return value
+
+
+def _actor_cfg(value: object, latent_dim: int, path: Path) -> dict:
+    """actor_cfg: APCActor's keyword arguments, each of the type it takes; its latent_dim is the manifest's."""
+    if not isinstance(value, dict):
+        raise _field_error(path, "actor_cfg", "must be a dict of actor settings", value)
+    unknown = sorted(str(key) for key in value if key not in ACTOR_CFG_KEYS)
+    if unknown:
+        raise _field_error(path, "actor_cfg", f"has unknown keys {unknown} (known: {list(ACTOR_CFG_KEYS)})")
+    for key in ("hidden_dims", "encoder_hidden_dims"):
+        if key in value:
+            _layer_sizes(value[key], f"actor_cfg.{key}", path)
+    if "activation" in value and not isinstance(value["activation"], str):
+        raise _field_error(path, "actor_cfg.activation", "must be a string", value["activation"])
+    if "obs_normalization" in value and not isinstance(value["obs_normalization"], bool):
+        raise _field_error(path, "actor_cfg.obs_normalization", "must be true or false", value["obs_normalization"])
+    if "class_name" in value and not isinstance(value["class_name"], str):
+        raise _field_error(path, "actor_cfg.class_name", "must be a string", value["class_name"])
+    if value.get("latent_dim") != latent_dim or type(value.get("latent_dim")) is not int:
+        raise _field_error(
+            path, "actor_cfg.latent_dim", f"must equal latent_dim ({latent_dim})", value.get("latent_dim")
+        )
+    distribution = value.get("distribution_cfg")
+    if distribution is not None and (
+        not isinstance(distribution, dict) or distribution.get("class_name") not in DISTRIBUTIONS
+    ):
+        raise _field_error(
+            path,
+            "actor_cfg.distribution_cfg",
+            f"must be null or a dict with class_name from {list(DISTRIBUTIONS)}",
+            distribution,
+        )
+    return value
+
+
+@dataclass(frozen=True)
+class _ManifestFields:
+    kind: str
+    latent_dim: int
+    has_student: bool
+    has_predictor: bool
+    actor_cfg: dict
+    obs_groups: dict
+
+
+def _checked_fields(manifest: dict, path: Path) -> _ManifestFields:
+    """The manifest fields the loader builds the networks from, each checked for presence, type, range
+    and consistency with the others; BundleError naming the bundle and the field otherwise."""
+    kind = _required(manifest, "kind", path)
+    if not isinstance(kind, str) or kind not in KNOWN_KINDS:
+        raise _field_error(path, "kind", f"must be one of {list(KNOWN_KINDS)}", kind)
+    latent_dim = _size(_required(manifest, "latent_dim", path), "latent_dim", path, 0)
+    has_student, has_predictor = _flag(manifest, "has_student", path), _flag(manifest, "has_predictor", path)
+    if kind == "apc" and latent_dim == 0:
+        raise _field_error(path, "latent_dim", "must be > 0 for kind 'apc'", latent_dim)
+    if kind == "ppo" and (latent_dim or has_student or has_predictor):
+        raise _field_error(path, "kind", "'ppo' has no latent: it needs latent_dim 0 and no student or predictor")
+    if latent_dim and not has_student:
+        raise _field_error(path, "has_student", "must be true: an APC policy needs a student encoder", has_student)
+    if has_predictor and not has_student:
+        raise _field_error(path, "has_predictor", "needs has_student: the predictor reads the student's latent")
+    actor_cfg = _actor_cfg(_required(manifest, "actor_cfg", path), latent_dim, path)
+    obs_groups = _obs_groups(_required(manifest, "obs_groups", path), path)
+    return _ManifestFields(kind, latent_dim, has_student, has_predictor, actor_cfg, obs_groups)
 
 
 def dummy_observations() -> TensorDict:
@@ -141,11 +284,17 @@ class PolicyBundle:
             raise BundleError(f"policy bundle {path} is missing {MANIFEST_FILE} or {WEIGHTS_FILE}")
         try:
             manifest = json.loads(manifest_path.read_text())
+            weights_sha256 = _sha256(weights_path)
         except (json.JSONDecodeError, UnicodeDecodeError) as error:
             raise BundleError(f"policy bundle {path}: {MANIFEST_FILE} is not valid JSON ({error})") from error
+        except OSError as error:
+            raise BundleError(f"policy bundle {path}: cannot read it ({error})") from error
         if not isinstance(manifest, dict) or manifest.get("format") != BUNDLE_FORMAT:
             raise BundleError(f"policy bundle {path}: not an {BUNDLE_FORMAT} bundle (foreign file?)")
-        if _sha256(weights_path) != manifest.get("weights_sha256"):
+        recorded_sha256 = _required(manifest, "weights_sha256", path)
+        if not isinstance(recorded_sha256, str):
+            raise _field_error(path, "weights_sha256", "must be the weights' SHA-256 as a hex string", recorded_sha256)
+        if weights_sha256 != recorded_sha256:
             raise BundleError(f"policy bundle {path}: weights do not match the manifest's SHA-256 (tampered?)")
         differences = interface_differences(manifest.get("interface"))
         if differences:
@@ -154,34 +303,35 @@ class PolicyBundle:
                 f"interface or robot than this code's (differs in: {', '.join(differences)}); "
                 f"retrain or use a matching version"
             )
+        fields = _checked_fields(manifest, path)
+        student_architecture = _student_architecture(manifest, path) if fields.has_student else {}
         try:
             tensors = load_file(str(weights_path))
         except (SafetensorError, OSError) as error:
             raise BundleError(f"policy bundle {path}: unreadable weights ({error})") from error
         self.path, self.manifest = path, manifest
-        self.kind, self.latent_dim = manifest["kind"], int(manifest["latent_dim"])
+        self.kind, self.latent_dim = fields.kind, fields.latent_dim
         try:
             self.actor = APCActor(
                 dummy_observations(),
-                manifest["obs_groups"],
+                fields.obs_groups,
                 "actor",
                 spec.NUM_ACTIONS,
-                **{k: v for k, v in manifest["actor_cfg"].items() if k != "class_name"},
+                **{k: v for k, v in fields.actor_cfg.items() if k != "class_name"},
             )
             self.actor.load_state_dict(self._part(tensors, "actor"), strict=True)
             self.student = self.predictor = None
-            if manifest["has_student"]:
-                self.student = StudentEncoder(self.latent_dim, **_student_architecture(manifest, path))
+            if fields.has_student:
+                self.student = StudentEncoder(self.latent_dim, **student_architecture)
                 self.student.load_state_dict(self._part(tensors, "student"), strict=True)
-            if manifest["has_predictor"]:
+            if fields.has_predictor:
                 self.predictor = Predictor(self.latent_dim)
                 self.predictor.load_state_dict(self._part(tensors, "predictor"), strict=True)
-        except (RuntimeError, KeyError, TypeError) as error:
+        except (RuntimeError, KeyError, TypeError, ValueError) as error:
+            # ValueError too: rsl-rl refuses an unknown activation or distribution setting with one
             raise BundleError(
-                f"policy bundle {path}: weights do not fit the declared architecture ({error})"
+                f"policy bundle {path}: weights do not fit the declared architecture ({_one_line(error)})"
             ) from error
-        if self.latent_dim and self.student is None:
-            raise BundleError(f"policy bundle {path}: an APC policy needs a student encoder")
         for module in (self.actor, self.student, self.predictor):
             if module is not None:
                 module.eval()
