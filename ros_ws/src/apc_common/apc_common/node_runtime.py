@@ -101,6 +101,41 @@ def declare_parameters(node: Node, table: tuple[Parameter, ...]) -> None:
         node.declare_parameter(prm.name, prm.default, prm.descriptor())
 
 
+class CommandReader:
+    """A raw subscription read on demand, outside any executor: :meth:`drain` takes what has arrived.
+
+    It lives on its own node (``<node>_<topic>_reader``, never added to an executor), so its messages
+    raise no executor events: a flood costs only the messages read, at most ``limit`` per drain, and
+    the DDS queue (``qos.depth``) drops the rest before Python sees them.
+    """
+
+    def __init__(self, owner: Node, topic: str, msg_type, qos: QoSProfile, limit: int = 200) -> None:
+        # Its own arguments only: the owner's remappings and parameters (e.g. __node) are not for it.
+        self.node = Node(
+            f"{owner.get_name()}_{topic.strip('/').replace('/', '_')}_reader",
+            context=owner.context,
+            use_global_arguments=False,
+        )
+        self.subscription = self.node.create_subscription(msg_type, topic, lambda _data: None, qos, raw=True)
+        self.limit = int(limit)
+
+    def drain(self, callback) -> int:
+        """Call ``callback(cdr_bytes)`` for each message waiting (oldest first, at most ``limit``)."""
+        count = 0
+        with self.subscription.handle:  # rclpy's own take, as its executors call it
+            while count < self.limit:
+                taken = self.subscription.handle.take_message(self.subscription.msg_type, True)
+                if taken is None:
+                    break
+                callback(taken[0])
+                count += 1
+        return count
+
+    def destroy(self) -> None:
+        """Destroy the helper node."""
+        self.node.destroy_node()
+
+
 def make_executor(node: Node) -> Executor:
     """The executor named by the node's ``executor`` parameter."""
     kind = node.get_parameter("executor").value

@@ -37,7 +37,14 @@ from std_srvs.srv import Trigger
 
 from apc_common import robot_spec as spec
 from apc_common import ros_conversions as conv
-from apc_common.node_runtime import EXECUTOR_PARAMETER, STREAM_QOS, Parameter, declare_parameters, run_node
+from apc_common.node_runtime import (
+    EXECUTOR_PARAMETER,
+    STREAM_QOS,
+    CommandReader,
+    Parameter,
+    declare_parameters,
+    run_node,
+)
 from apc_common.observation import Proprioception
 from apc_msgs.msg import ActuatorCommand, DisturbanceEstimate, ThrustFeedback
 
@@ -175,7 +182,10 @@ class ApcNode(Node):
         self.pub_cmd = self.create_publisher(ActuatorCommand, "/apc/actuator_cmd", STREAM_QOS)
         self.pub_est = self.create_publisher(DisturbanceEstimate, "/apc/disturbance_estimate", STREAM_QOS)
         self.pub_diag = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
-        self.create_subscription(Twist, "/cmd_vel", self._on_cmd_vel, CMD_VEL_QOS, raw=True)
+        # /cmd_vel is read once per control step from a subscription of a helper node that no executor
+        # spins (CommandReader): a flood on it then costs only what is read, and cannot queue up
+        # events ahead of the sensors of the next tick.
+        self.cmd_vel_reader = CommandReader(self, "/cmd_vel", Twist, CMD_VEL_QOS)
         self.create_subscription(Imu, "/imu", self._on_imu, sensor)
         self.create_subscription(Odometry, "/odom", self._on_odom, sensor)
         self.create_subscription(ThrustFeedback, "/thrust_feedback", self._on_thrust, sensor)
@@ -190,6 +200,11 @@ class ApcNode(Node):
             f"{self.bundle.latent_dim}, estimate {'on' if self.has_estimate else 'off'}), trigger={self.trigger}, "
             f"use_sim_time={g('use_sim_time').value}"
         )
+
+    def destroy_node(self) -> None:
+        """Destroy the node and its /cmd_vel reader."""
+        self.cmd_vel_reader.destroy()
+        super().destroy_node()
 
     def _on_set_parameters(self, params) -> SetParametersResult:
         for prm in params:
@@ -309,6 +324,7 @@ class ApcNode(Node):
             self._publish_safe(stamp)
 
     def _on_timer(self) -> None:
+        self.cmd_vel_reader.drain(self._on_cmd_vel)  # keeps /cmd_vel's arrival times current between steps
         now = self._now_ns()
         timeout_ns = self._p["sensor_timeout_s"] * 1e9
         if self.joints is None:
@@ -371,6 +387,7 @@ class ApcNode(Node):
         sensors = Proprioception(
             odom["lin_vel"], imu["ang_vel"], imu["quat"], joints["pos"], joints["vel"], thrust["thrust"]
         )
+        self.cmd_vel_reader.drain(self._on_cmd_vel)
         out = self.controller.step(sensors, self._velocity_command())
         if not out.finite[0]:
             self.counts["nonfinite_actions"] += 1

@@ -43,6 +43,7 @@ from apc_common import ros_conversions as conv
 from apc_common.node_runtime import (
     EXECUTOR_PARAMETER,
     STREAM_QOS,
+    CommandReader,
     Parameter,
     declare_parameters,
     run_node,
@@ -78,6 +79,8 @@ COMMAND_SUBSCRIPTION_QOS = QoSProfile(
     reliability=QoSReliabilityPolicy.RELIABLE,
     durability=QoSDurabilityPolicy.VOLATILE,
 )
+#: How often the stepping loops look for new commands while they wait [s].
+COMMAND_POLL_S = 0.0005
 #: Event counters, reported on /diagnostics (totals and per 1 s window).
 COUNTS = ("ticks", "commands_received", "commands_rejected", "stale_commands", "watchdog_trips", "instabilities")
 #: Rejected commands per second from which /diagnostics reports WARN.
@@ -195,9 +198,9 @@ class SimNode(Node):
         self.pub_odom = self.create_publisher(Odometry, "/odom", STREAM_QOS)
         self.pub_thrust = self.create_publisher(ThrustFeedback, "/thrust_feedback", STREAM_QOS)
         self.pub_joints = self.create_publisher(JointState, "/joint_states", STREAM_QOS)
-        self.create_subscription(
-            ActuatorCommand, "/apc/actuator_cmd", self._on_command, COMMAND_SUBSCRIPTION_QOS, raw=True
-        )
+        # Commands are read by the stepping loop itself (CommandReader, no executor events): a flood on
+        # the topic costs only what is read and cannot delay the controller's command behind a queue.
+        self.command_reader = CommandReader(self, "/apc/actuator_cmd", ActuatorCommand, COMMAND_SUBSCRIPTION_QOS)
         self.pub_diag = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
         self.create_timer(1.0, self._report, clock=Clock(clock_type=ClockType.STEADY_TIME))
         self.create_service(Trigger, "/sim/reset", self._on_reset)
@@ -485,11 +488,17 @@ class SimNode(Node):
         else:
             self._run_realtime(executor)
 
+    def destroy_node(self) -> None:
+        """Destroy the node and its command reader."""
+        self.command_reader.destroy()
+        super().destroy_node()
+
     def _run_lockstep(self, executor) -> None:
         published = time.monotonic()
         waiting_logged = False
         wait_for_subscribers = self.get_parameter("lockstep_wait_for_subscribers").value
         while running():
+            self.command_reader.drain(self._on_command)
             timeout = self._p["lockstep_timeout_s"]
             waited = time.monotonic() - published
             holding = self.tick == 0 and self.pub_odom.get_subscription_count() < wait_for_subscribers
@@ -509,20 +518,21 @@ class SimNode(Node):
                     self.advance()  # missing command: the watchdog decides what is applied
                 published = time.monotonic()
                 continue
-            executor.spin_once(timeout_sec=min(timeout - waited, 0.1))
+            executor.spin_once(timeout_sec=min(timeout - waited, COMMAND_POLL_S))
 
     def _run_realtime(self, executor) -> None:
         next_tick = time.monotonic()
         while running():
             period = spec.POLICY_DT_S / self._p["real_time_factor"]
             now = time.monotonic()
+            self.command_reader.drain(self._on_command)
             if now >= next_tick:
                 next_tick += period
                 if now - next_tick > 5 * period:  # fell far behind (suspended?): do not burst
                     next_tick = now + period
                 self.advance()
                 continue
-            executor.spin_once(timeout_sec=min(next_tick - now, 0.1))
+            executor.spin_once(timeout_sec=min(next_tick - now, COMMAND_POLL_S))
 
 
 def main(args: list[str] | None = None) -> int:
