@@ -52,15 +52,19 @@ def test_controller_step_reproduces_apc_node_on_a_recorded_sequence(stack, probe
     torch.set_num_threads(1)  # apc_node's torch_threads default
     try:
         step = ControllerStep(PolicyBundle(bundle_path), 1)
-        compared = 0
-        for tick in range(len(commands)):
-            if tick not in commands or any(tick not in sensors[topic] for topic in SENSOR_TOPICS):
+        compared, stepped = 0, []
+        # Every tick from 0 is fed (the controller's history starts there); the comparison runs where
+        # the probe also has apc_node's command (its subscription to apc_node may match a tick late).
+        for tick in range(max(sensors["/joint_states"]) + 1):
+            if any(tick not in sensors[topic] for topic in SENSOR_TOPICS):
                 break  # a best-effort drop: the history beyond it cannot be replayed
             quat, ang_vel = conv.imu_arrays(sensors["/imu"][tick])
             lin_vel, _ = conv.odom_arrays(sensors["/odom"][tick])
             joint_pos, joint_vel = conv.joint_state_arrays(sensors["/joint_states"][tick])
             thrust = conv.thrust_feedback_array(sensors["/thrust_feedback"][tick])
             out = step.step(Proprioception(lin_vel, ang_vel, quat, joint_pos, joint_vel, thrust), np.zeros(4))
+            if tick not in commands:
+                continue
             recorded = commands[tick]
             np.testing.assert_allclose(
                 out.joint_targets_rad[0],
@@ -72,9 +76,10 @@ def test_controller_step_reproduces_apc_node_on_a_recorded_sequence(stack, probe
                 out.thrusts_n[0], recorded.thrusts_n, atol=1e-4, err_msg=f"thrusts at tick {tick}"
             )
             compared += 1
+            stepped.append(tick)
     finally:
         torch.set_num_threads(threads)
-    assert compared >= MIN_TICKS, f"only {compared} consecutive ticks from tick 0 recorded"
+    assert compared >= MIN_TICKS, f"only {compared} ticks compared (contiguous sensors from tick 0 needed)"
     # The commands must move: a controller that published a constant would pass the comparison trivially.
-    thrusts = np.array([commands[k].thrusts_n for k in range(compared)])
+    thrusts = np.array([commands[k].thrusts_n for k in stepped])
     assert np.ptp(thrusts, axis=0).max() > 1.0
