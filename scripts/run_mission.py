@@ -38,7 +38,7 @@ REPO = Path(__file__).resolve().parents[1]
 
 
 def start(package: str, executable: str, params: dict, log: Path) -> subprocess.Popen:
-    """``ros2 run`` an executable with ROS parameters in its own session, output to ``log``."""
+    """``ros2 run`` an executable with ROS parameters as its own process group, output to ``log``."""
     args = ["ros2", "run", package, executable, "--ros-args"]
     for name, value in params.items():
         args += ["-p", f"{name}:={value}"]

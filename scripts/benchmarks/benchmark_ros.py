@@ -169,7 +169,7 @@ class Listener:
 
 
 def start(cmd: list[str]) -> subprocess.Popen:
-    """Start ``cmd`` in the repository root in its own session, output discarded."""
+    """Start ``cmd`` in the repository root as its own process group, output discarded."""
     return subprocess.Popen(cmd, cwd=REPO, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True)
 
 

@@ -82,7 +82,7 @@ def cpu_seconds(pid: int) -> float:
 
 
 class LoggedProcess:
-    """``ros2 run`` in its own session (so its whole group can be stopped), output kept in a thread."""
+    """``ros2 run`` as its own process group (so all of it can be stopped), output kept in a thread."""
 
     def __init__(self, name: str, package: str, executable: str, params: dict) -> None:
         args = ["ros2", "run", package, executable, "--ros-args"]
