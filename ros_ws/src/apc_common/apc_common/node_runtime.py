@@ -16,14 +16,6 @@ from rclpy.node import Node
 from rclpy.qos import QoSDurabilityPolicy, QoSHistoryPolicy, QoSProfile, QoSReliabilityPolicy
 from rclpy.signals import SignalHandlerOptions
 
-#: Reliable, keep-last-10: commands (what the controller publishes and the simulator takes).
-COMMAND_QOS = QoSProfile(
-    history=QoSHistoryPolicy.KEEP_LAST,
-    depth=10,
-    reliability=QoSReliabilityPolicy.RELIABLE,
-    durability=QoSDurabilityPolicy.VOLATILE,
-)
-
 #: Reliable, keep-last-500: what the nodes publish every tick (sensors, ground truth, commands,
 #: estimates). Reliable, so that a default (reliable) subscriber receives them and a recorder can have
 #: what it missed resent (REP 2003: publish sensor data reliable, subscribe with the sensor-data
