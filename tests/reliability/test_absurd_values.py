@@ -7,16 +7,15 @@ from ros._util import require_sourced_env, wait_for
 
 require_sourced_env()  # before the ROS imports below
 
-import threading
 
 import numpy as np
 import pytest
 from builtin_interfaces.msg import Time
 from geometry_msgs.msg import Vector3
+from ros._probe import TickAnswerer
 
 from apc_common import robot_spec as spec
 from apc_common import ros_conversions as conv
-from apc_msgs.msg import ActuatorCommand
 from apc_msgs.srv import InjectFault, SetDisturbance
 from apc_sim.simulator import Simulator
 from apc_sim.world_processes import DISTURBANCE_LIMIT_N
@@ -88,37 +87,6 @@ def test_services_refuse_absurd_requests(stack, probe):
     assert not negative.success
 
 
-class TickAnswerer:
-    """Answers every new /joint_states tick with a 30 N thrust command whose stamp ``stamp_of(tick)``
-    gives (a controller in the test), until ``stop_after`` ticks have been answered."""
-
-    def __init__(self, probe, stamp_of, stop_after: int) -> None:
-        self.probe, self.stamp_of, self.stop_after = probe, stamp_of, stop_after
-        self.answered: list[int] = []
-        self._stop = threading.Event()
-        self._thread = threading.Thread(target=self._run, daemon=True)
-        self._thread.start()
-
-    def _run(self) -> None:
-        last = None
-        while not self._stop.is_set() and len(self.answered) < self.stop_after:
-            msg = self.probe.latest("/joint_states")
-            if msg is not None and conv.time_to_ns(msg.header.stamp) != last:
-                last = conv.time_to_ns(msg.header.stamp)
-                tick = round(last / conv.NANOSECONDS_PER_TICK)
-                cmd = ActuatorCommand()
-                cmd.header.stamp = self.stamp_of(tick)
-                cmd.joint_position_targets_rad = spec.NOMINAL_JOINT_POS_RAD.tolist()
-                cmd.thrusts_n = [THRUST_N] * spec.NUM_THRUSTERS
-                self.probe.actuator_pub.publish(cmd)
-                self.answered.append(tick)
-            self._stop.wait(0.0005)
-
-    def close(self) -> None:
-        self._stop.set()
-        self._thread.join(2.0)
-
-
 def _feedback_by_tick(probe) -> dict[int, float]:
     return {
         round(conv.time_to_ns(m.header.stamp) / conv.NANOSECONDS_PER_TICK): float(np.mean(m.thrusts_n))
@@ -130,7 +98,7 @@ def _feedback_by_tick(probe) -> dict[int, float]:
 def test_the_watchdog_zeroes_thrust_after_exactly_its_timeout(stack, probe):
     """The last command answers tick c; the held command is applied for 0.2 s (ticks c .. c+9) and the
     watchdog zeroes the thrust from tick c+10, so the ESC feedback first falls at stamp c+11."""
-    answerer = TickAnswerer(probe, conv.tick_to_time, stop_after=60)
+    answerer = TickAnswerer(probe, 60, lambda _: THRUST_N)
     sim = stack.sim(lockstep_timeout_s=0.05, noise_enabled=False)
     try:
         wait_for(lambda: len(answerer.answered) >= 60, timeout=120, what="60 answered ticks")
@@ -161,7 +129,7 @@ def test_commands_with_a_wrong_stamp_are_rejected_and_do_not_feed_the_watchdog(s
             "ahead": conv.tick_to_time(tick + 5),
         }[stamp]
 
-    answerer = TickAnswerer(probe, stamp_of, stop_after=good + 60)
+    answerer = TickAnswerer(probe, good + 60, lambda _: THRUST_N, stamp_of)
     sim = stack.sim(lockstep_timeout_s=0.05, noise_enabled=False)
     try:
         wait_for(lambda: len(answerer.answered) >= good + 60, timeout=120, what="the answered ticks")

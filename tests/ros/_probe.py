@@ -22,6 +22,8 @@ from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import Imu, JointState
 from std_srvs.srv import Trigger
 
+from apc_common import robot_spec as spec
+from apc_common import ros_conversions as conv
 from apc_controller.service_calls import call_with_resend, poll_future
 from apc_msgs.msg import ActuatorCommand, DisturbanceEstimate, SimGroundTruth, ThrustFeedback
 from apc_msgs.srv import InjectFault, SetDisturbance
@@ -189,3 +191,36 @@ class Probe:
         self._executor.shutdown(timeout_sec=1.0)
         self.node.destroy_node()
         rclpy.try_shutdown(context=self.ctx)
+
+
+class TickAnswerer:
+    """A controller in the test: answers every new /joint_states tick with nominal joints and
+    ``thrust_of(tick)`` N on every thruster, stamped ``stamp_of(tick)``, until ``stop_after`` ticks
+    have been answered (the ticks are in ``answered``)."""
+
+    def __init__(self, probe, stop_after: int, thrust_of, stamp_of=conv.tick_to_time) -> None:
+        self.probe, self.stop_after, self.thrust_of, self.stamp_of = probe, stop_after, thrust_of, stamp_of
+        self.answered: list[int] = []
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._run, daemon=True)
+        self._thread.start()
+
+    def _run(self) -> None:
+        last = None
+        while not self._stop.is_set() and len(self.answered) < self.stop_after:
+            msg = self.probe.latest("/joint_states")
+            if msg is not None and conv.time_to_ns(msg.header.stamp) != last:
+                last = conv.time_to_ns(msg.header.stamp)
+                tick = round(last / conv.NANOSECONDS_PER_TICK)
+                cmd = ActuatorCommand()
+                cmd.header.stamp = self.stamp_of(tick)
+                cmd.joint_position_targets_rad = spec.NOMINAL_JOINT_POS_RAD.tolist()
+                cmd.thrusts_n = [float(self.thrust_of(tick))] * spec.NUM_THRUSTERS
+                self.probe.actuator_pub.publish(cmd)
+                self.answered.append(tick)
+            self._stop.wait(0.0005)
+
+    def close(self) -> None:
+        """Stop answering."""
+        self._stop.set()
+        self._thread.join(2.0)

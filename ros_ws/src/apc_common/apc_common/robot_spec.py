@@ -87,6 +87,10 @@ CALF_LENGTH_M: float = 0.35
 CALF_RADIUS_M: float = 0.022
 CALF_MASS_KG: float = 0.7
 FOOT_RADIUS_M: float = 0.03
+FOOT_MASS_KG: float = 0.1
+# Centre of buoyancy above the whole robot's centre of mass at the nominal pose (the metacentric height,
+# which gives the righting moment; apc_sim.water places the buoyancy there).
+METACENTRIC_HEIGHT_M: float = 0.05
 
 # ----------------------------------------------------------------------------------------------
 # Action: 4 thrusts then 12 joint targets, each in [-1, 1]-ish policy units.

@@ -8,6 +8,12 @@ One policy step (50 Hz) = 4 physics steps (200 Hz). Per policy step, in this ord
   -> thruster rotor lag per physics step, health applied -> disturbance wrench (xfrc_applied)
   -> mujoco.rollout over all envs and the 4 substeps (multi-threaded C)
   -> readings, reward terms (eqs. 6-10), termination -> world processes -> auto-reset -> observation.
+
+The plant can differ from the nominal robot (``EnvConfig.plant_variation``, fixed) and be drawn anew
+for each env at every reset (``EnvConfig.plant_randomisation``): actuation latency (a FIFO of the
+physical commands), a buoyancy offset and a moved centre of buoyancy, mass and drag scales (their own
+MuJoCo models, one per env in the rollout) and a thrust gain per thruster. At the defaults none of it
+runs: the env steps exactly as the nominal one.
 """
 
 from __future__ import annotations
@@ -25,12 +31,19 @@ from apc_common import observation
 from apc_common import robot_spec as spec
 from apc_sim import model_builder, reward
 from apc_sim import world_processes as world
-from apc_sim.env_config import EnvConfig
+from apc_sim.env_config import MAX_LATENCY_STEPS, EnvConfig, PlantRandomisation
 from apc_sim.thrusters import ThrusterBank
-from apc_sim.water import apply_medium
+from apc_sim.water import apply_medium, buoyant_force_n, scale_fluid, weight_n
 
 _STATE_SPEC = mujoco.mjtState.mjSTATE_FULLPHYSICS
 _CONTROL_SPEC = mujoco.mjtState.mjSTATE_CTRL | mujoco.mjtState.mjSTATE_XFRC_APPLIED
+#: The plant draws' random stream: its own, so that switching the randomisation on leaves the world
+#: processes, initial states and noise of a seed as they are.
+_PLANT_STREAM = 1
+#: The (mass, drag) Latin hypercube is a function of the configuration alone: its generator's seed.
+_VARIANT_TABLE_SEED = 20240527
+#: Depth of the command FIFO: a command k steps old with k up to MAX_LATENCY_STEPS, and the one before.
+_FIFO_DEPTH = MAX_LATENCY_STEPS + 2
 
 
 @dataclass
@@ -41,6 +54,22 @@ class Readings(observation.Proprioception):
     joint_torque_nm: np.ndarray
     position_m: np.ndarray  # world, for odometry
     linear_accel_mps2: np.ndarray  # accelerometer (specific force), body frame
+
+
+def _plant_generator(seed: int | None) -> np.random.Generator:
+    return np.random.default_rng(np.random.SeedSequence(seed, spawn_key=(_PLANT_STREAM,)))
+
+
+def _vary_model(model: mujoco.MjModel, mass_scale: float, drag_scale: float) -> None:
+    """Scale every body's mass and inertia (MuJoCo's derived constants recomputed) and the fluid forces
+    of ``model`` in place; a factor of 1 leaves it untouched. Scaling mass and inertia together keeps
+    each body's equivalent inertia box, so the drag does not change with the mass."""
+    if mass_scale != 1.0:
+        model.body_mass[:] *= mass_scale
+        model.body_inertia[:] *= mass_scale
+        mujoco.mj_setConst(model, mujoco.MjData(model))
+    if drag_scale != 1.0:
+        scale_fluid(model, drag_scale)
 
 
 def default_nthread() -> int:
@@ -74,6 +103,14 @@ class BatchedAmphibiousEnv:
         self._nominal_qpos = model_builder.nominal_qpos(self.model)
         self.buoyancy_n = apply_medium(self.model, self.cfg.water, self._nominal_qpos)
         m = self.model
+        variation = self.cfg.plant_variation_in_force
+        # The fixed plant's mass, drag and centre of buoyancy are in the model itself (the same for
+        # every env: exact, and nothing to do per step); the random draws get copies of it.
+        _vary_model(m, variation.mass_scale, variation.drag_scale)
+        if any(variation.cob_offset_m):
+            m.site_pos[m.site("cob").id] += np.asarray(variation.cob_offset_m, float)
+        if variation.mass_scale != 1.0:
+            self.buoyancy_n = buoyant_force_n(m, self.cfg.water)
         if not self.cfg.floor_contact:
             m.opt.disableflags |= mujoco.mjtDisableBit.mjDSBL_CONTACT
         self._trunk_id = m.body(spec.TRUNK_BODY).id
@@ -120,7 +157,116 @@ class BatchedAmphibiousEnv:
         self.last_reward_terms: dict[str, np.ndarray] = {}
         self._prev_lin_vel_world = np.zeros((n, 3))
         self._lin_accel_world = np.zeros((n, 3))
+        self._init_plant(seed)
         self.reset()
+
+    # ------------------------------------------------------------------------------------------
+    # The plant: what each env's robot is (latency, buoyancy, mass, drag, thrust gains)
+    def _init_plant(self, seed: int | None) -> None:
+        n, variation = self.num_envs, self.cfg.plant_variation_in_force
+        # Per env, for the running episode: latency [physics substeps], buoyancy offset [N] (on top of
+        # buoyancy_ratio x the env model's weight), and the drawn (mass, drag) factors of its model on
+        # top of the fixed plant's (1, 1 = self.model). The thrust gains live in the thruster bank.
+        self.plant_latency_substeps = np.full(n, variation.latency_substeps, dtype=np.int64)
+        self.plant_buoyancy_offset_n = np.full(n, float(variation.buoyancy_offset_n))
+        self.plant_model_scales = np.ones((n, 2))
+        if any(g != 1.0 for g in variation.thrust_gain):
+            self.thrusters.set_gain(slice(None), np.asarray(variation.thrust_gain, float))
+        # The physical commands sent, newest first: [:, d] is the one sent d policy steps ago.
+        self._cmd_fifo_joint = np.tile(spec.NOMINAL_JOINT_POS_RAD, (n, _FIFO_DEPTH, 1))
+        self._cmd_fifo_thrust = np.zeros((n, _FIFO_DEPTH, spec.NUM_THRUSTERS))
+        self._fifo_delay = np.zeros((n, spec.POLICY_SUBSTEPS), dtype=np.int64)  # FIFO index per substep
+        self._env_rows = np.arange(n)[:, None]
+        self.plant_rng = _plant_generator(seed)
+        weight = weight_n(self.model)
+        self._variant_models = {(1.0, 1.0): (self.model, self.buoyancy_n, weight)}
+        self._variant_table_key: tuple | None = None
+        self._variant_table = np.ones((1, 2))
+        self._plant_used = False  # set once anything but the nominal plant has run
+        self._update_plant_flags()
+
+    def _update_plant_flags(self) -> None:
+        cfg = self.cfg
+        varied = not cfg.plant_variation_in_force.is_nominal() or cfg.plant_randomisation_in_force.enabled
+        self._plant_used = self._plant_used or varied
+        self._latency_on = bool(self.plant_latency_substeps.any())
+
+    def reseed(self, seed: int) -> None:
+        """New random streams from ``seed``: the world processes' and noise's, and the plant draws'."""
+        self.rng = np.random.default_rng(seed)
+        self.plant_rng = _plant_generator(seed)
+
+    def _variant(self, scales: tuple[float, float]) -> tuple[mujoco.MjModel, float, float]:
+        """(model, buoyancy control [N], weight [N]) of the fixed plant with mass and drag scaled by ``scales``."""
+        found = self._variant_models.get(scales)
+        if found is None:
+            model = copy.deepcopy(self.model)
+            _vary_model(model, *scales)
+            found = (model, buoyant_force_n(model, self.cfg.water), weight_n(model))
+            self._variant_models[scales] = found
+        return found
+
+    def variant_table(self, randomisation: PlantRandomisation) -> np.ndarray:
+        """The (mass, drag) factor pairs an episode draws from (model_variants, 2): a Latin hypercube
+        over the two ranges, fixed for a configuration (each range cut into model_variants strata, every
+        stratum of each used once, a uniform point in it)."""
+        r = randomisation
+        key = (tuple(r.mass_scale), tuple(r.drag_scale), r.model_variants)
+        if key != self._variant_table_key:
+            count, g = r.model_variants, np.random.default_rng(_VARIANT_TABLE_SEED)
+            strata = np.stack([g.permutation(count), g.permutation(count)], axis=1)
+            unit = (strata + g.uniform(size=(count, 2))) / count
+            low = np.array([r.mass_scale[0], r.drag_scale[0]], float)
+            high = np.array([r.mass_scale[1], r.drag_scale[1]], float)
+            self._variant_table, self._variant_table_key = low + (high - low) * unit, key
+        return self._variant_table
+
+    def _reset_plant(self, ids: np.ndarray) -> None:
+        """The plant of a new episode in envs ``ids``: the fixed variation, with fresh draws if randomised."""
+        variation, randomisation = self.cfg.plant_variation_in_force, self.cfg.plant_randomisation_in_force
+        k = ids.size
+        gain = np.broadcast_to(np.asarray(variation.thrust_gain, float), (k, spec.NUM_THRUSTERS))
+        if randomisation.enabled:
+            rng = self.plant_rng
+            scales = self.variant_table(randomisation)[rng.integers(randomisation.model_variants, size=k)]
+            low, high = randomisation.latency_substep_range()
+            latency = variation.latency_substeps + rng.integers(low, high + 1, size=k)
+            fraction = rng.uniform(*randomisation.buoyancy_offset_weight_fraction, size=k)
+            gain = gain * rng.uniform(*randomisation.thrust_gain, size=(k, spec.NUM_THRUSTERS))
+            weights = np.array([self._variant((float(a), float(b)))[2] for a, b in scales])
+            offset = variation.buoyancy_offset_n + fraction * weights
+        else:
+            scales, latency, offset = 1.0, variation.latency_substeps, variation.buoyancy_offset_n
+        if not self.cfg.water.enabled:
+            offset = 0.0  # no buoyancy on land, offset or not
+        self.plant_model_scales[ids] = scales
+        self.plant_latency_substeps[ids] = latency
+        self.plant_buoyancy_offset_n[ids] = offset
+        self.thrusters.set_gain(ids, gain)
+        self._cmd_fifo_joint[ids] = spec.NOMINAL_JOINT_POS_RAD  # what was "sent" before the episode
+        self._cmd_fifo_thrust[ids] = 0.0
+        self._apply_plant(ids)
+
+    def _apply_plant(self, ids: np.ndarray) -> None:
+        """Point envs ``ids`` at their model, buoyancy and FIFO taps (from the per-env plant arrays)."""
+        for i in ids:
+            model, buoyancy, _ = self._variant(
+                (float(self.plant_model_scales[i, 0]), float(self.plant_model_scales[i, 1]))
+            )
+            self._models[i] = model
+            self._control[i, :, model_builder.BUOYANCY_ACTUATOR_INDEX] = buoyancy + self.plant_buoyancy_offset_n[i]
+        # Latency L = 4 k + m substeps: substep s runs the command sent k steps ago, or k + 1 for s < m.
+        steps, substeps = np.divmod(self.plant_latency_substeps[ids], spec.POLICY_SUBSTEPS)
+        self._fifo_delay[ids] = steps[:, None] + (np.arange(spec.POLICY_SUBSTEPS) < substeps[:, None])
+        self._latency_on = bool(self.plant_latency_substeps.any())
+
+    def set_current(self, current_mps) -> None:
+        """A uniform water current [m/s] (world frame) from the next step on, in every env's model."""
+        current = tuple(float(c) for c in current_mps)
+        self.cfg.water.current_mps = current
+        if self.cfg.water.enabled:
+            for model, _, _ in self._variant_models.values():
+                model.opt.wind[:] = current
 
     # ------------------------------------------------------------------------------------------
     # Everything that evolves from step to step (the model is rebuilt from the config). Physics state
@@ -152,16 +298,31 @@ class BatchedAmphibiousEnv:
         state["readings"] = {k: v.copy() for k, v in dataclasses.asdict(self.readings).items()}
         state["rng"] = copy.deepcopy(self.rng.bit_generator.state)
         state["nonfinite_action_count"] = self.nonfinite_action_count
+        state["plant"] = {name: getattr(self, attr).copy() for name, attr in self._PLANT_ARRAYS.items()}
+        state["plant"]["thrust_gain"] = self.thrusters.gain.copy()
+        state["plant"]["rng"] = copy.deepcopy(self.plant_rng.bit_generator.state)
         return state
+
+    # The plant's per-env arrays in get_state()["plant"] (state key -> attribute).
+    _PLANT_ARRAYS: dict[str, str] = {
+        "latency_substeps": "plant_latency_substeps",
+        "buoyancy_offset_n": "plant_buoyancy_offset_n",
+        "model_scales": "plant_model_scales",
+        "cmd_fifo_joint": "_cmd_fifo_joint",
+        "cmd_fifo_thrust": "_cmd_fifo_thrust",
+    }
 
     # EnvConfig fields the env is built from (the model, the thrusters' lag, the episode clock):
     # set_task_config may not change them.
+    # (plant_variation: the fixed plant is in the model; None and explicit defaults are the same plant.
+    # plant_randomisation may change: the episodes that start from then on draw under it.)
     BUILD_FIELDS: tuple[str, ...] = (
         "water",
         "spawn_height_m",
         "floor_contact",
         "thruster_time_constant_s",
         "episode_length_s",
+        "plant_variation",
     )
 
     @classmethod
@@ -169,16 +330,22 @@ class BatchedAmphibiousEnv:
         """ValueError if ``new`` is invalid or differs from ``current`` in a field of :attr:`BUILD_FIELDS`
         (what :meth:`set_task_config` accepts; a training run checks its phases with it before starting)."""
         new.validate()
-        changed = [name for name in cls.BUILD_FIELDS if getattr(new, name) != getattr(current, name)]
+
+        def value(cfg: EnvConfig, name: str):
+            return cfg.plant_variation_in_force if name == "plant_variation" else getattr(cfg, name)
+
+        changed = [name for name in cls.BUILD_FIELDS if value(new, name) != value(current, name)]
         if changed:
             raise ValueError(f"cannot change {', '.join(changed)} without a new env (it is built from them)")
 
     def set_task_config(self, cfg: EnvConfig) -> None:
         """Go on under ``cfg`` from the next step (a training curriculum's next phase): the commands,
-        forces and faults drawn from then on, the reward weights and the noise follow it; the running
-        episodes keep their state. ValueError (nothing changed) as :meth:`check_task_change`."""
+        forces and faults drawn from then on, the reward weights, the noise and the plant randomisation
+        of the episodes that start from then on follow it; the running episodes keep their state.
+        ValueError (nothing changed) as :meth:`check_task_change`."""
         self.check_task_change(self.cfg, cfg)
         self.cfg = cfg
+        self._update_plant_flags()
 
     def set_state(self, state: dict) -> None:
         """Restore :meth:`get_state`'s result; ValueError (and nothing changed) if it does not fit."""
@@ -188,12 +355,21 @@ class BatchedAmphibiousEnv:
             arrays["thruster_health"] = np.asarray(state["thruster_health"])
             readings = Readings(**{k: np.asarray(v, float) for k, v in state["readings"].items()})
             rng_state, nonfinite = state["rng"], int(state["nonfinite_action_count"])
-        except (KeyError, TypeError) as error:
+            plant = state.get("plant")
+            if plant is not None:
+                for name in (*self._PLANT_ARRAYS, "thrust_gain"):
+                    arrays[f"plant.{name}"] = np.asarray(plant[name])
+                plant_rng_state = plant["rng"]
+        except (KeyError, TypeError, AttributeError) as error:
             raise ValueError(f"env state is incomplete or malformed ({error!r})") from None
+        if plant is None and self._plant_used:
+            raise ValueError("env state has no plant state (saved by an env of the nominal plant), this env varies it")
         current = {
             **{name: getattr(self, name) for name in self._STATE_ARRAYS},
             "rotor_thrust_n": self.thrusters.rotor_thrust_n,
             "thruster_health": self.thrusters.health,
+            **{f"plant.{name}": getattr(self, attr) for name, attr in self._PLANT_ARRAYS.items()},
+            "plant.thrust_gain": self.thrusters.gain,
         }
         for name, value in arrays.items():
             if value.shape != current[name].shape:
@@ -201,16 +377,37 @@ class BatchedAmphibiousEnv:
                     f"env state {name!r} has shape {value.shape}, this env needs "
                     f"{current[name].shape} (another num_envs or model?)"
                 )
-        rng = np.random.default_rng()
+        rng, plant_rng = np.random.default_rng(), np.random.default_rng()
         try:
             rng.bit_generator.state = rng_state
+            if plant is not None:
+                plant_rng.bit_generator.state = plant_rng_state
         except (TypeError, ValueError, KeyError) as error:
             raise ValueError(f"env state has an unusable random-generator state ({error})") from None
+        if plant is not None:
+            gain, latency = arrays["plant.thrust_gain"], arrays["plant.latency_substeps"]
+            most = (MAX_LATENCY_STEPS + 1) * spec.POLICY_SUBSTEPS - 1
+            if not (np.all(np.isfinite(gain)) and np.all(gain >= 0) and np.all((latency >= 0) & (latency <= most))):
+                raise ValueError("env state has thrust gains or latencies out of range")
         for name in self._STATE_ARRAYS:
             setattr(self, name, arrays[name].astype(current[name].dtype, copy=True))
         self.thrusters.rotor_thrust_n = arrays["rotor_thrust_n"].astype(float, copy=True)
         self.thrusters.health = arrays["thruster_health"].astype(float, copy=True)
         self.readings, self.rng, self.nonfinite_action_count = readings, rng, nonfinite
+        if plant is not None:
+            for name, attr in self._PLANT_ARRAYS.items():
+                setattr(self, attr, arrays[f"plant.{name}"].astype(current[f"plant.{name}"].dtype, copy=True))
+            self.thrusters.set_gain(slice(None), arrays["plant.thrust_gain"])
+            self.plant_rng = plant_rng
+            nominal = (
+                not self.plant_latency_substeps.any()
+                and not self.plant_buoyancy_offset_n.any()
+                and np.all(self.plant_model_scales == 1.0)
+                and np.all(self.thrusters.gain == 1.0)
+            )
+            if self._plant_used or not nominal:
+                self._plant_used = True
+                self._apply_plant(np.arange(self.num_envs))
 
     def close(self) -> None:
         """Stop the rollout thread pool."""
@@ -246,6 +443,8 @@ class BatchedAmphibiousEnv:
         self.disturbance_force_world_n[ids] = 0.0
         self.disturbance_point_body_m[ids] = 0.0
         self.disturbance_override[ids] = False
+        if self._plant_used:
+            self._reset_plant(ids)
         self._advance_world(ids)
 
     # ------------------------------------------------------------------------------------------
@@ -286,8 +485,21 @@ class BatchedAmphibiousEnv:
         self.thrust_cmd_n = np.array(thrusts, dtype=float)
         self.prev_actions = np.array(actions, dtype=float)
 
-        ctrl[:, :, model_builder.JOINT_ACTUATOR_SLICE] = joint_targets[:, None, :]
-        self.thrusters.advance(self.thrust_cmd_n, spec.POLICY_SUBSTEPS, self._thrust_ctrl)
+        if self._latency_on:
+            # Actuation latency: the commands enter the FIFO, each substep runs the one its env's
+            # latency reaches (k or k + 1 steps old).
+            fifo_joint, fifo_thrust = self._cmd_fifo_joint, self._cmd_fifo_thrust
+            fifo_joint[:, 1:] = fifo_joint[:, :-1]
+            fifo_joint[:, 0] = joint_targets
+            fifo_thrust[:, 1:] = fifo_thrust[:, :-1]
+            fifo_thrust[:, 0] = self.thrust_cmd_n
+            ctrl[:, :, model_builder.JOINT_ACTUATOR_SLICE] = fifo_joint[self._env_rows, self._fifo_delay]
+            self.thrusters.advance(
+                fifo_thrust[self._env_rows, self._fifo_delay], spec.POLICY_SUBSTEPS, self._thrust_ctrl
+            )
+        else:
+            ctrl[:, :, model_builder.JOINT_ACTUATOR_SLICE] = joint_targets[:, None, :]
+            self.thrusters.advance(self.thrust_cmd_n, spec.POLICY_SUBSTEPS, self._thrust_ctrl)
         ctrl[:, :, model_builder.THRUSTER_ACTUATOR_SLICE] = self._thrust_ctrl
         # Disturbance: a world-frame force at a trunk point -> force + moment about the trunk's COM.
         rot = observation.quat_wxyz_to_rotmat(self.state[:, self._qpos][:, 3:7])

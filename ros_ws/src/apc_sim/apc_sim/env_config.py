@@ -2,7 +2,8 @@
 
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass, field
+import math
+from dataclasses import asdict, dataclass, field, fields
 
 from apc_common import robot_spec as spec
 from apc_sim import reward
@@ -33,6 +34,142 @@ class NoiseConfig:
     joint_vel_radps: float = 1.5
     lin_vel_mps: float = 0.02
     ang_vel_radps: float = 0.05
+
+
+#: The longest actuation latency the env models, fixed part and random draw together [policy steps]
+#: (the command FIFO's depth; 0.2 s, far beyond a real robot's).
+MAX_LATENCY_STEPS = 10
+
+
+def _finite(value) -> bool:
+    try:
+        return math.isfinite(float(value))
+    except (TypeError, ValueError):
+        return False
+
+
+def _is_int(value) -> bool:
+    return isinstance(value, int) and not isinstance(value, bool)
+
+
+def _check_range(name: str, value, low_bound: float | None = None) -> None:
+    """ValueError unless ``value`` is (low, high), both finite, low <= high (and low >= low_bound)."""
+    if not (isinstance(value, (tuple, list)) and len(value) == 2 and all(_finite(v) for v in value)):
+        raise ValueError(f"{name} must be (low, high), two finite numbers, got {value!r}")
+    low, high = float(value[0]), float(value[1])
+    if not low <= high:
+        raise ValueError(f"{name} must have low <= high, got ({low}, {high})")
+    if low_bound is not None and not low >= low_bound:
+        raise ValueError(f"{name} must lie in [{low_bound}, inf), got ({low}, {high})")
+
+
+@dataclass
+class PlantVariation:
+    """How the simulated robot differs from the nominal model: fixed values, the same in every env and
+    episode. The defaults are the nominal robot (the simulation is then exactly the unvaried one)."""
+
+    # Actuation latency: a command (joint targets and thrusts) reaches the actuators this many whole
+    # policy steps (0.02 s each) after it is sent, plus this many of the 4 physics substeps (5 ms each)
+    # of the step it lands in, which still run the command before it.
+    actuation_latency_steps: int = 0
+    actuation_latency_substeps: int = 0
+    buoyancy_offset_n: float = 0.0  # added to the buoyant force (buoyancy_ratio x weight), + = up [N]
+    cob_offset_m: tuple[float, float, float] = (0.0, 0.0, 0.0)  # centre of buoyancy moved, trunk frame [m]
+    mass_scale: float = 1.0  # every body's mass and inertia (the buoyant force keeps its ratio to the weight)
+    # Produced force / the rotor's nominal force, per thruster (FL, FR, RL, RR); the ESC feedback
+    # still reports the nominal force, as it does for a thruster's health.
+    thrust_gain: tuple[float, float, float, float] = (1.0, 1.0, 1.0, 1.0)
+    drag_scale: float = 1.0  # fluid density and viscosity: every fluid force and torque
+
+    def __post_init__(self) -> None:
+        # JSON (train.py --set) gives lists: stored as tuples, like the defaults.
+        for name in ("cob_offset_m", "thrust_gain"):
+            if isinstance(getattr(self, name), list):
+                setattr(self, name, tuple(getattr(self, name)))
+
+    @property
+    def latency_substeps(self) -> int:
+        """The whole fixed latency in physics substeps."""
+        return self.actuation_latency_steps * spec.POLICY_SUBSTEPS + self.actuation_latency_substeps
+
+    def is_nominal(self) -> bool:
+        """Whether this is the nominal robot (every field at its default)."""
+        return self == PlantVariation()
+
+    def validate(self, prefix: str = "plant_variation.") -> None:
+        """Raise ValueError on an invalid value, naming the field."""
+        steps, substeps = self.actuation_latency_steps, self.actuation_latency_substeps
+        if not (_is_int(steps) and 0 <= steps <= MAX_LATENCY_STEPS):
+            raise ValueError(
+                f"{prefix}actuation_latency_steps must be an integer in 0..{MAX_LATENCY_STEPS}, got {steps!r}"
+            )
+        if not (_is_int(substeps) and 0 <= substeps < spec.POLICY_SUBSTEPS):
+            raise ValueError(
+                f"{prefix}actuation_latency_substeps must be an integer in 0..{spec.POLICY_SUBSTEPS - 1}, "
+                f"got {substeps!r}"
+            )
+        if not _finite(self.buoyancy_offset_n):
+            raise ValueError(f"{prefix}buoyancy_offset_n must be a finite number [N], got {self.buoyancy_offset_n!r}")
+        cob = self.cob_offset_m
+        if not (isinstance(cob, (tuple, list)) and len(cob) == 3 and all(_finite(v) for v in cob)):
+            raise ValueError(f"{prefix}cob_offset_m must be 3 finite numbers [m], got {cob!r}")
+        if not (_finite(self.mass_scale) and self.mass_scale > 0):
+            raise ValueError(f"{prefix}mass_scale must be a finite number > 0, got {self.mass_scale!r}")
+        gain = self.thrust_gain
+        if not (
+            isinstance(gain, (tuple, list))
+            and len(gain) == spec.NUM_THRUSTERS
+            and all(_finite(v) and float(v) >= 0 for v in gain)
+        ):
+            raise ValueError(f"{prefix}thrust_gain must be {spec.NUM_THRUSTERS} finite numbers >= 0, got {gain!r}")
+        if not (_finite(self.drag_scale) and self.drag_scale >= 0):
+            raise ValueError(f"{prefix}drag_scale must be a finite number >= 0, got {self.drag_scale!r}")
+
+
+@dataclass
+class PlantRandomisation:
+    """Domain randomisation of the plant: fresh draws for each env at every reset (episode), on top of
+    :class:`PlantVariation` (latencies and offsets add, scales and gains multiply). Off by default."""
+
+    enabled: bool = False
+    # Uniform over the multiples of the physics step (5 ms) in [low, high] [s].
+    latency_s: tuple[float, float] = (0.0, 0.04)
+    buoyancy_offset_weight_fraction: tuple[float, float] = (-0.1, 0.1)  # offset = fraction x the env's weight
+    mass_scale: tuple[float, float] = (0.9, 1.1)
+    thrust_gain: tuple[float, float] = (0.7, 1.1)  # each thruster drawn on its own
+    drag_scale: tuple[float, float] = (0.8, 1.2)
+    # Mass and drag scales need their own MuJoCo model: they come as a fixed Latin hypercube of this
+    # many (mass, drag) pairs over the two ranges, one pair drawn per episode.
+    model_variants: int = 8
+
+    def __post_init__(self) -> None:
+        for f in fields(self):
+            if isinstance(getattr(self, f.name), list):
+                setattr(self, f.name, tuple(getattr(self, f.name)))
+
+    def latency_substep_range(self) -> tuple[int, int]:
+        """(low, high) of the drawn latency in physics substeps (the multiples of 5 ms in latency_s)."""
+        low, high = (float(v) / spec.PHYSICS_DT_S for v in self.latency_s)
+        return math.ceil(low - 1e-9), math.floor(high + 1e-9)
+
+    def validate(self, prefix: str = "plant_randomisation.") -> None:
+        """Raise ValueError on an invalid value, naming the field."""
+        if not isinstance(self.enabled, bool):
+            raise ValueError(f"{prefix}enabled must be true or false, got {self.enabled!r}")
+        _check_range(f"{prefix}latency_s", self.latency_s, 0.0)
+        low, high = self.latency_substep_range()
+        if low > high:
+            raise ValueError(
+                f"{prefix}latency_s {self.latency_s} contains no multiple of the physics step ({spec.PHYSICS_DT_S} s)"
+            )
+        _check_range(f"{prefix}buoyancy_offset_weight_fraction", self.buoyancy_offset_weight_fraction)
+        _check_range(f"{prefix}mass_scale", self.mass_scale)
+        if not float(self.mass_scale[0]) > 0:
+            raise ValueError(f"{prefix}mass_scale must be > 0, got {self.mass_scale}")
+        _check_range(f"{prefix}thrust_gain", self.thrust_gain, 0.0)
+        _check_range(f"{prefix}drag_scale", self.drag_scale, 0.0)
+        if not (_is_int(self.model_variants) and 1 <= self.model_variants <= 64):
+            raise ValueError(f"{prefix}model_variants must be an integer in 1..64, got {self.model_variants!r}")
 
 
 @dataclass
@@ -90,10 +227,47 @@ class EnvConfig:
     # Open water by default: the robot swims far above the pool floor, and skipping collision
     # detection against it makes stepping ~35 % faster (measured). Land mode needs it on.
     floor_contact: bool = False
+    # The simulated robot's deviations from the nominal model and their randomisation per episode.
+    # None = nominal / off (so that train.py --set stageN.env.plant_variation={...} can set them: JSON
+    # objects become the dataclasses, with the keys given and the defaults for the rest).
+    plant_variation: PlantVariation | None = None
+    plant_randomisation: PlantRandomisation | None = None
+
+    def __post_init__(self) -> None:
+        for name, cls in (("plant_variation", PlantVariation), ("plant_randomisation", PlantRandomisation)):
+            value = getattr(self, name)
+            if isinstance(value, dict):
+                try:
+                    setattr(self, name, cls(**value))
+                except TypeError as error:
+                    raise TypeError(f"{name}: {error}") from None
+
+    @property
+    def plant_variation_in_force(self) -> PlantVariation:
+        """The fixed plant variation (the nominal robot when ``plant_variation`` is None)."""
+        return PlantVariation() if self.plant_variation is None else self.plant_variation
+
+    @property
+    def plant_randomisation_in_force(self) -> PlantRandomisation:
+        """The plant randomisation (its defaults, disabled, when ``plant_randomisation`` is None)."""
+        return PlantRandomisation() if self.plant_randomisation is None else self.plant_randomisation
 
     def validate(self) -> None:
         """Raise ValueError on an invalid configuration, naming the field."""
         self.water.validate()
+        for name, cls in (("plant_variation", PlantVariation), ("plant_randomisation", PlantRandomisation)):
+            value = getattr(self, name)
+            if value is not None and not isinstance(value, cls):
+                raise ValueError(f"{name} must be a {cls.__name__}, a dict of its fields or None, got {value!r}")
+        variation, randomisation = self.plant_variation_in_force, self.plant_randomisation_in_force
+        variation.validate()
+        randomisation.validate()
+        most = variation.latency_substeps + (randomisation.latency_substep_range()[1] if randomisation.enabled else 0)
+        if most > (MAX_LATENCY_STEPS + 1) * spec.POLICY_SUBSTEPS - 1:
+            raise ValueError(
+                f"plant_variation and plant_randomisation.latency_s give up to {most * spec.PHYSICS_DT_S:g} s of "
+                f"actuation latency, more than the {MAX_LATENCY_STEPS} policy steps (plus 3 substeps) modelled"
+            )
         if not self.episode_length_s > 0:
             raise ValueError(f"episode_length_s must be > 0, got {self.episode_length_s}")
         if not self.world_period_s > 0:

@@ -69,7 +69,7 @@ def _leg_xml(leg: str) -> str:
             <geom type="capsule" fromto="0 0 0 0 0 {-spec.CALF_LENGTH_M}" size="{spec.CALF_RADIUS_M}"
                   mass="{spec.CALF_MASS_KG}"/>
             <geom name="{leg}_foot" type="sphere" pos="0 0 {-spec.CALF_LENGTH_M}" size="{spec.FOOT_RADIUS_M}"
-                  mass="0.1" friction="0.8 0.02 0.01"/>
+                  mass="{spec.FOOT_MASS_KG}" friction="0.8 0.02 0.01"/>
           </body>
         </body>
       </body>"""

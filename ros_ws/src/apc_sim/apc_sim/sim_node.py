@@ -25,6 +25,7 @@ from __future__ import annotations
 import math
 import sys
 import time
+from dataclasses import fields
 
 import numpy as np
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
@@ -52,6 +53,7 @@ from apc_common.node_runtime import (
 from apc_msgs.msg import ActuatorCommand, SimGroundTruth, ThrustFeedback
 from apc_msgs.srv import InjectFault, SetDisturbance
 from apc_sim import world_processes as world
+from apc_sim.env_config import MAX_LATENCY_STEPS, PlantVariation
 from apc_sim.simulator import (
     Simulator,
     check_current,
@@ -141,8 +143,65 @@ PARAMETERS: tuple[Parameter, ...] = (
     Parameter("scenario_file", "", "YAML/JSON scenario (Scenario.from_dict keys); '' = none", read_only=True),
     Parameter("water_enabled", True, "water (fluid forces, buoyancy); false = land with a floor", read_only=True),
     Parameter("publish_ground_truth", True, "publish /sim/ground_truth"),
+    # The plant (apc_sim.env_config.PlantVariation): the defaults are the nominal robot.
+    Parameter(
+        "actuation_latency_steps",
+        0,
+        f"actuation latency: ticks between a command and the actuators (0..{MAX_LATENCY_STEPS})",
+        read_only=True,
+    ),
+    Parameter(
+        "actuation_latency_substeps",
+        0,
+        "actuation latency: physics substeps (5 ms) on top, 0..3, run on the command before",
+        read_only=True,
+    ),
+    Parameter("buoyancy_offset_n", 0.0, "added to the buoyant force (weight x 1.0), + = up [N]", read_only=True),
+    Parameter(
+        "cob_offset_m", [0.0, 0.0, 0.0], "centre of buoyancy moved, base_link frame [m] (3 floats)", read_only=True
+    ),
+    Parameter(
+        "mass_scale", 1.0, "every body's mass and inertia (buoyancy keeps its ratio to the weight)", read_only=True
+    ),
+    Parameter(
+        "thrust_gain",
+        [1.0, 1.0, 1.0, 1.0],
+        "produced / nominal force per thruster FL, FR, RL, RR (/thrust_feedback stays nominal)",
+        read_only=True,
+    ),
+    Parameter("drag_scale", 1.0, "fluid density and viscosity: every fluid force and torque", read_only=True),
     EXECUTOR_PARAMETER,
 )
+#: The sim_node parameters that make up the plant variation (the same names as PlantVariation's fields).
+PLANT_PARAMETERS = (
+    "actuation_latency_steps",
+    "actuation_latency_substeps",
+    "buoyancy_offset_n",
+    "cob_offset_m",
+    "mass_scale",
+    "thrust_gain",
+    "drag_scale",
+)
+
+
+def _describe_plant(variation: PlantVariation) -> str:
+    nominal = PlantVariation()
+    changed = [
+        f"{f.name}={getattr(variation, f.name)}"
+        for f in fields(variation)
+        if getattr(variation, f.name) != getattr(nominal, f.name)
+    ]
+    return ", ".join(changed) if changed else "nominal"
+
+
+def plant_variation_from_parameters(values: dict) -> PlantVariation:
+    """The PlantVariation of sim_node's plant parameters; ValueError naming the parameter if one is invalid."""
+    variation = PlantVariation(**{k: tuple(v) if isinstance(v, (list, tuple)) else v for k, v in values.items()})
+    try:
+        variation.validate(prefix="")
+    except ValueError as error:
+        raise ValueError(f"parameter {error}") from None
+    return variation
 
 
 class SimNode(Node):
@@ -168,12 +227,14 @@ class SimNode(Node):
         if self.mode not in MODES:
             raise ValueError(f"parameter mode must be one of {MODES}, got {self.mode!r}")
         self.seed = int(g("seed").value)
+        variation = plant_variation_from_parameters({name: g(name).value for name in PLANT_PARAMETERS})
         cfg = make_sim_env_config(
             g("disturbance_max_n").value,
             g("fault_probability").value,
             check_current(g("water_current").value),
             g("noise_enabled").value,
             g("water_enabled").value,
+            None if variation.is_nominal() else variation,
         )
         scenario_file = g("scenario_file").value
         # No scenario: random processes per the parameters (both off by default), no random commands.
@@ -213,7 +274,8 @@ class SimNode(Node):
             f"sim_node started: mode={self.mode}, physics_dt={spec.PHYSICS_DT_S} s, tick={spec.POLICY_DT_S} s, "
             f"water={'on' if cfg.water.enabled else 'off'}, noise={'on' if cfg.noise.enabled else 'off'}, "
             f"disturbance_max_n={cfg.disturbance_max_n}, fault_probability={cfg.fault_probability}, "
-            f"seed={self.seed}, scenario={scenario_file or 'none'}"
+            f"seed={self.seed}, scenario={scenario_file or 'none'}, "
+            f"plant={_describe_plant(variation)}"
         )
 
     # ------------------------------------------------------------------------------------------

@@ -18,7 +18,7 @@ import numpy as np
 from apc_common import robot_spec as spec
 from apc_sim import world_processes as world
 from apc_sim.batched_env import BatchedAmphibiousEnv, Readings
-from apc_sim.env_config import EnvConfig, NoiseConfig
+from apc_sim.env_config import EnvConfig, NoiseConfig, PlantVariation
 from apc_sim.water import WaterConfig
 
 
@@ -28,8 +28,10 @@ def make_sim_env_config(
     water_current=(0.0, 0.0, 0.0),
     noise_enabled: bool = True,
     water_enabled: bool = True,
+    plant_variation: PlantVariation | None = None,
 ) -> EnvConfig:
-    """The simulator's EnvConfig: training's defaults, no auto-reset, random processes as given."""
+    """The simulator's EnvConfig: training's defaults, no auto-reset, random processes and the plant
+    variation (None: the nominal robot) as given."""
     cfg = EnvConfig(
         episode_length_s=1e9,  # never truncates
         termination_angle_rad=10.0,  # |roll|, |pitch| never exceed it: never terminates
@@ -38,6 +40,7 @@ def make_sim_env_config(
         disturbance_max_n=float(disturbance_max_n),
         fault_probability=float(fault_probability),
         floor_contact=not water_enabled,  # on land the robot needs the floor
+        plant_variation=plant_variation,
     )
     cfg.validate()
     return cfg
@@ -160,10 +163,7 @@ class Simulator:
 
     def set_current(self, current_mps) -> None:
         """A uniform water current [m/s] in the odom frame (3 finite values)."""
-        current = check_current(current_mps)
-        self._env.cfg.water.current_mps = current
-        if self._env.cfg.water.enabled:
-            self._env.model.opt.wind[:] = current
+        self._env.set_current(check_current(current_mps))
 
     def set_disturbance(self, force_world_n) -> str:
         """Hold a world-frame force [N] at the trunk centre, or ``None`` to hand the force back to the
@@ -207,7 +207,7 @@ class Simulator:
     def reset(self) -> None:
         """Back to the seeded initial state (the same one every time, the same as a new Simulator's)."""
         env = self._env
-        env.rng = np.random.default_rng(self.seed)
+        env.reseed(self.seed)
         env.reset()
         env.set_commands(np.zeros(4))
 

@@ -15,6 +15,8 @@ from dataclasses import dataclass, field
 import mujoco
 import numpy as np
 
+from apc_common import robot_spec as spec
+
 WATER_DENSITY_KG_M3 = 1000.0
 WATER_VISCOSITY_PA_S = 0.0009  # ~25 degC
 
@@ -27,7 +29,7 @@ class WaterConfig:
     density_kg_m3: float = WATER_DENSITY_KG_M3
     viscosity_pa_s: float = WATER_VISCOSITY_PA_S
     buoyancy_ratio: float = 1.0  # buoyant force / weight; 1.0 = neutral
-    cob_above_com_m: float = 0.05  # metacentric height: gives the righting moment
+    cob_above_com_m: float = spec.METACENTRIC_HEIGHT_M  # gives the righting moment
     current_mps: tuple[float, float, float] = field(default=(0.0, 0.0, 0.0))  # world frame
 
     def validate(self) -> None:
@@ -65,8 +67,26 @@ def apply_medium(model: mujoco.MjModel, water: WaterConfig, nominal_qpos: np.nda
     trunk_rot = data.xmat[trunk].reshape(3, 3)
     com_in_trunk = trunk_rot.T @ (com_world - data.xpos[trunk])
     model.site_pos[model.site("cob").id] = com_in_trunk + np.array([0.0, 0.0, water.cob_above_com_m])
-    weight_n = float(model.body_subtreemass[trunk] * -model.opt.gravity[2])
-    return water.buoyancy_ratio * weight_n
+    return buoyant_force_n(model, water)
+
+
+def weight_n(model: mujoco.MjModel) -> float:
+    """The whole robot's weight [N] (its mass as ``model`` has it)."""
+    return float(model.body_subtreemass[model.body("trunk").id] * -model.opt.gravity[2])
+
+
+def buoyant_force_n(model: mujoco.MjModel, water: WaterConfig) -> float:
+    """The buoyancy actuator's control for ``model``: ``buoyancy_ratio`` x the robot's weight [N], 0 on land."""
+    if not water.enabled:
+        return 0.0
+    return water.buoyancy_ratio * weight_n(model)
+
+
+def scale_fluid(model: mujoco.MjModel, drag_scale: float) -> None:
+    """Scale every fluid force and torque of ``model`` by ``drag_scale`` (the medium's density and
+    viscosity: eqs. 11-12 are linear in both)."""
+    model.opt.density *= drag_scale
+    model.opt.viscosity *= drag_scale
 
 
 def equivalent_box_sizes(model: mujoco.MjModel, body_id: int) -> np.ndarray:
