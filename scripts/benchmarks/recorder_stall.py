@@ -2,7 +2,7 @@
 """Does recorder_node lose messages when its process stalls? The fault-campaign bar, measured.
 
   source scripts/env.sh && python scripts/benchmarks/recorder_stall.py \
-      [--runs 3] [--sim-s 60] [--stall-s 1.0] [--policy policies/apc32]
+      [--runs 3] [--sim-s 60] [--stall-s 1.0] [--policy policies/apc32] [--compression zstd|none]
 
 Per run: recorder_node, apc_node and sim_node (lockstep) over Fast DDS, started with ``ros2 run``, plus
 this process as a reference subscriber (reliable, deep queue) and a /cmd_vel publisher (STREAM_QOS,
@@ -21,7 +21,8 @@ recorder was still discovering that publisher: start-up, not the stall):
     what the reference or the bag received (stamps > 0);
   - /cmd_vel: what this process published once the recorder and apc_node had matched it.
 
-Prints per topic published / recorded / lost, and the total lost over all runs (the bar: 0).
+Prints per topic published / recorded / lost, and the total lost over all runs (the bar: 0), and per
+run the recorder's CPU and the bag's size and chunks (``--compression``: the recorder's parameter).
 Exit code 0 when nothing was lost, 1 otherwise.
 """
 
@@ -222,7 +223,12 @@ def bag_keys(bag: Path) -> tuple[dict[str, list[tuple[str, int]]], int, dict]:
         for _, channel, message in reader.iter_messages():
             topic = channel.topic
             stamps[topic].append(message_key(topic, message.data) if topic in STAMPED else ("", 0))
-    stats = {"bytes": mcap_file.stat().st_size, "chunks": summary.statistics.chunk_count if summary else -1}
+    stats = {
+        "bytes": mcap_file.stat().st_size,
+        "chunks": summary.statistics.chunk_count if summary else -1,
+        "compression": ",".join(sorted({c.compression or "none" for c in summary.chunk_indexes})) if summary else "?",
+        "raw_bytes": sum(c.uncompressed_size for c in summary.chunk_indexes) if summary else 0,
+    }
     return stamps, sum(len(v) for v in stamps.values()), stats
 
 
@@ -265,14 +271,19 @@ def compare(
     return rows, missing
 
 
-def run_once(index: int, policy: Path, sim_s: float, stall_s: float, workdir: Path) -> dict[str, tuple[int, int, int]]:
-    """One run (see the module docstring); returns the per-topic comparison."""
+def run_once(
+    index: int, policy: Path, sim_s: float, stall_s: float, workdir: Path, compression: str = "zstd"
+) -> dict[str, tuple[int, int, int]]:
+    """One run (see the module docstring) with the recorder's ``compression``; returns the per-topic comparison."""
     bag = workdir / f"bag{index}"
     procs: list[LoggedProcess] = []
     ref = None
     try:
         recorder = LoggedProcess(
-            "recorder_node", "apc_controller", "recorder_node", {"output": bag, "use_sim_time": "true"}
+            "recorder_node",
+            "apc_controller",
+            "recorder_node",
+            {"output": bag, "use_sim_time": "true", "compression": compression},
         )
         procs.append(recorder)
         recorder.wait_for("recorder_node started")
@@ -326,7 +337,8 @@ def run_once(index: int, policy: Path, sim_s: float, stall_s: float, workdir: Pa
         )
         print(
             f"  recorder: {recorder_cores:.2f} CPU cores; {drained.split(']')[-1].strip()}; bag {total} messages, "
-            f"{stats['bytes']} bytes, {stats['chunks']} chunks"
+            f"{stats['bytes']} bytes, {stats['chunks']} chunks ({stats['compression']}; "
+            f"{stats['raw_bytes']} bytes of chunk data uncompressed)"
         )
         print(f"  {'topic':28s} {'from tick':>9s} {'before':>6s} {'published':>9s} {'recorded':>9s} {'lost':>5s}")
         for topic, (first, before, pub, recd, lost) in rows.items():
@@ -353,6 +365,7 @@ def main() -> int:
     parser.add_argument("--sim-s", type=float, default=60.0, help="sim time per run [s]")
     parser.add_argument("--stall-s", type=float, default=1.0, help="SIGSTOP of the recorder, wall time [s]")
     parser.add_argument("--policy", type=Path, default=REPO / "policies" / "apc32")
+    parser.add_argument("--compression", choices=("zstd", "none"), default="zstd", help="the recorder's chunks")
     args = parser.parse_args()
     if not (args.policy / "manifest.json").is_file():
         print(f"[recorder_stall] ERROR: no policy bundle at {args.policy}", file=sys.stderr)
@@ -366,7 +379,8 @@ def main() -> int:
     totals: dict[str, list[int]] = collections.defaultdict(lambda: [0, 0, 0, 0])
     with tempfile.TemporaryDirectory(prefix="recorder_stall_") as tmp:
         for index in range(args.runs):
-            for topic, row in run_once(index, args.policy, args.sim_s, args.stall_s, Path(tmp)).items():
+            rows = run_once(index, args.policy, args.sim_s, args.stall_s, Path(tmp), args.compression)
+            for topic, row in rows.items():
                 totals[topic] = [a + b for a, b in zip(totals[topic], row[1:])]
     print(f"\n[recorder_stall] all {args.runs} runs:")
     print(f"  {'topic':28s} {'before':>6s} {'published':>9s} {'recorded':>9s} {'lost':>5s}")

@@ -142,16 +142,28 @@ def test_wilson_interval_matches_a_hand_computed_value():
     assert all(math.isnan(x) for x in metrics.wilson_ci95(0, 0))
 
 
+def test_t_quantile_matches_published_values():
+    # two-sided 95 % (0.975 quantile) of Student's t, from the standard tables: no normal fallback
+    # beyond 29 degrees of freedom (49 dof: 2.0096, not 1.96)
+    for dof, expected in ((1, 12.7062), (7, 2.3646), (29, 2.0452), (30, 2.0423), (49, 2.0096), (199, 1.9720)):
+        assert metrics.t_quantile(0.975, dof) == pytest.approx(expected, abs=1e-4), dof
+    assert metrics.t_quantile(0.975, 10**7) == pytest.approx(1.959964, abs=1e-5)  # the normal's, in the limit
+    assert metrics.t_quantile(0.5, 5) == pytest.approx(0.0, abs=1e-12)
+
+
 def test_mean_ci95():
-    mean, half = metrics.mean_ci95(np.array([1.0, 2.0, 3.0, 4.0] * 10))
+    values = np.array([1.0, 2.0, 3.0, 4.0] * 10)  # 40 values: 39 dof, t = 2.0227
+    mean, half = metrics.mean_ci95(values)
     assert mean == pytest.approx(2.5)
-    assert half == pytest.approx(1.96 * np.std([1.0, 2.0, 3.0, 4.0] * 10, ddof=1) / math.sqrt(40))
-    # small samples take Student's t (8 values: 7 degrees of freedom, 2.365), not the normal 1.96
+    assert half == pytest.approx(2.0227 * np.std(values, ddof=1) / math.sqrt(40), rel=1e-4)
+    # 50 values (the evaluation's episodes per level): t_0.975 with 49 dof = 2.0096
+    fifty = np.arange(50.0)
+    assert metrics.mean_ci95(fifty)[1] == pytest.approx(2.0096 * np.std(fifty, ddof=1) / math.sqrt(50), rel=1e-4)
+    # small samples: 8 values, 7 degrees of freedom, 2.3646
     eight = np.arange(8.0)
-    assert metrics.mean_ci95(eight)[1] == pytest.approx(2.365 * np.std(eight, ddof=1) / math.sqrt(8))
-    assert metrics.mean_ci95(np.arange(30.0))[1] == pytest.approx(
-        2.045 * np.std(np.arange(30.0), ddof=1) / math.sqrt(30)
-    )
+    assert metrics.mean_ci95(eight)[1] == pytest.approx(2.3646 * np.std(eight, ddof=1) / math.sqrt(8), rel=1e-4)
+    assert metrics.mean_ci95(np.array([3.0])) == (3.0, math.inf)
+    assert all(math.isnan(x) for x in metrics.mean_ci95(np.array([])))
 
 
 def test_compare_pairs_the_same_seeded_episodes_and_falls_back_to_welch():
@@ -183,7 +195,8 @@ def test_compare_pairs_the_same_seeded_episodes_and_falls_back_to_welch():
     welch = compare(apc, {**ppo, "seed": 8})
     assert welch["method"] == "welch"
     assert welch["tracking_diff"][0] == pytest.approx(0.01)
-    expected_half = 1.96 * math.sqrt(2 * np.var(base, ddof=1) / 5)
+    # equal variances and sizes: Welch-Satterthwaite gives 2 (n - 1) = 8 degrees of freedom, t = 2.306
+    expected_half = 2.306004 * math.sqrt(2 * np.var(base, ddof=1) / 5)
     assert welch["tracking_diff"][1] == pytest.approx(expected_half)
     assert not welch["apc_better_tracking"]
     # forces applied elsewhere (a diagnostic run) are other episodes too

@@ -13,7 +13,12 @@ per-tick topic, so the recorder can have every tick from the start.
   reader and apc_controller.bags.read_bag open, with >= 99 % of what was published until 1 s
   before the kill; so do copies of the file taken at other moments of the recording (a recorder
   that keeps ~5 s in memory passes at one moment in five, not at all of them).
-- ROS-free: recovery of a file cut at any byte, and the error for a path that is not a bag.
+- The bags' metadata: each topic's offered QoS (the publishers', read back by rosbags and from the
+  MCAP channels: reliable / volatile for the stack's topics, best effort / transient local for a
+  publisher that offers that), zstd chunks by default and uncompressed ones with
+  ``compression:=none`` (the mcap reader's chunk indexes), an unknown compression refused at start.
+- ROS-free: recovery of a file cut at any byte (zstd and uncompressed chunks), the error for a path
+  that is not a bag, the chunk compression and QoS read back, and schemas that keep the .msg comments.
 """
 
 from __future__ import annotations
@@ -117,6 +122,44 @@ def _start_stack(stack, probe, odom_gate, bundle_path, bag: Path):
     return recorder, apc, sim
 
 
+def _chunk_compressions(mcap_file: Path) -> list[str]:
+    """The compression of each chunk of a closed MCAP file, from its summary (the mcap reader)."""
+    from mcap.reader import make_reader
+
+    with open(mcap_file, "rb") as stream:
+        return [chunk.compression for chunk in make_reader(stream).get_summary().chunk_indexes]
+
+
+def _offered_qos(bag: Path) -> dict[str, list]:
+    """topic -> the offered QoS profiles in metadata.yaml (rosbags), checked against the MCAP channels'."""
+    from mcap.reader import make_reader
+    from rosbags.rosbag2 import Reader
+    from rosbags.rosbag2.metadata import parse_qos
+
+    with Reader(bag) as reader:
+        qos = {c.topic: list(c.ext.offered_qos_profiles) for c in reader.connections}
+    with open(next(bag.glob("*.mcap")), "rb") as stream:
+        channels = make_reader(stream).get_summary().channels.values()
+        in_mcap = {c.topic: parse_qos(c.metadata["offered_qos_profiles"]) for c in channels}
+    assert in_mcap == qos, "the MCAP channels and metadata.yaml disagree on the offered QoS"
+    return qos
+
+
+def _assert_stream_qos(bag: Path, topics) -> None:
+    """Every one of ``topics`` has offered QoS profiles in the bag, reliable and volatile (STREAM_QOS,
+    and /diagnostics' reliable depth 10)."""
+    from rosbags.interfaces import QosDurability, QosReliability
+
+    qos = _offered_qos(bag)
+    for topic in topics:
+        assert qos.get(topic), f"{topic}: no offered_qos_profiles in {bag}/metadata.yaml: {qos.get(topic)}"
+        for profile in qos[topic]:
+            assert (profile.reliability, profile.durability) == (QosReliability.RELIABLE, QosDurability.VOLATILE), (
+                topic,
+                profile,
+            )
+
+
 def _stop(process, what: str) -> None:
     process.send_signal(signal.SIGINT)
     assert process.wait(timeout=30) == 0, f"{what} did not exit cleanly; its output:\n{process.output}"
@@ -203,6 +246,10 @@ def test_a_recorder_stopped_while_stalled_records_its_backlog_first(stack, probe
             f" recorder_node's output:\n{recorder.output}"
         )
     assert re.search(r"drained \d+ messages", recorder.output), recorder.output
+    # the default bag: zstd chunks, and each topic's offered QoS (rosbag2's metadata for `ros2 bag play`)
+    chunks = _chunk_compressions(next(bag.glob("*.mcap")))
+    assert chunks and set(chunks) == {"zstd"}, chunks
+    _assert_stream_qos(bag, (*SIM_TOPICS, *APC_TOPICS, "/diagnostics"))
 
 
 @pytest.mark.probe_topics("/clock", *APC_TOPICS)
@@ -210,7 +257,7 @@ def test_a_killed_recorder_leaves_a_recoverable_bag(stack, probe, odom_gate, bun
     from mcap.reader import make_reader
     from rosbags.rosbag2 import Reader
 
-    from apc_controller.bags import read_bag, recover_bag
+    from apc_controller.bags import ScanResult, read_bag, recover_bag, scan_mcap
 
     bag = tmp_path / "bag"
     recorder, apc, sim = _start_stack(stack, probe, odom_gate, bundle_path, bag)
@@ -236,6 +283,9 @@ def test_a_killed_recorder_leaves_a_recoverable_bag(stack, probe, odom_gate, bun
     _stop(apc, "apc_node")
     assert last_tick * TICK_S > 5.0, f"only {last_tick} ticks before the kill"
     assert not (bag / "metadata.yaml").exists(), "a killed recorder cannot have closed its bag"
+    scan = ScanResult()
+    assert sum(1 for _ in scan_mcap(next(bag.glob("*.mcap")), scan)) and not scan.complete
+    assert scan.chunks >= 10 and scan.compressions == {"zstd"}, (scan.chunks, scan.compressions)  # the default
 
     result = subprocess.run(
         [sys.executable, str(RECOVER), str(bag)], env=node_env(), capture_output=True, text=True, timeout=120
@@ -253,6 +303,8 @@ def test_a_killed_recorder_leaves_a_recoverable_bag(stack, probe, odom_gate, bun
     assert {t: n for t, n in printed.items() if n} == dict(counts), result.stdout  # it lists empty topics too
     ticks = _bag_ticks(recovered)
     assert Counter(topic for topic, _, _ in read_bag(recovered)) == counts
+    assert set(_chunk_compressions(next(recovered.glob("*.mcap")))) == {"zstd"}
+    _assert_stream_qos(recovered, (*SIM_TOPICS, *APC_TOPICS))  # kept from the killed file's channels
 
     shares = {}
     for topic in SIM_TOPICS:
@@ -275,8 +327,92 @@ def test_a_killed_recorder_leaves_a_recoverable_bag(stack, probe, odom_gate, bun
     print(f"recovered ticks after it: {after} ({after * TICK_S:.2f} s of sim time)")
 
 
+class _Publishers:
+    """A participant of its own publishing /cmd_vel best effort and transient local (what the recorder
+    must then subscribe and record) and /diagnostics reliable and volatile, each at ~50 Hz."""
+
+    def __init__(self) -> None:
+        import threading
+
+        import rclpy
+        from diagnostic_msgs.msg import DiagnosticArray
+        from geometry_msgs.msg import Twist
+        from rclpy.context import Context
+        from rclpy.node import Node
+        from rclpy.qos import QoSDurabilityPolicy, QoSProfile, QoSReliabilityPolicy
+
+        self.ctx = Context()
+        rclpy.init(context=self.ctx)
+        self.node = Node("apc_test_qos_publishers", context=self.ctx)
+        latched = QoSProfile(
+            depth=5, reliability=QoSReliabilityPolicy.BEST_EFFORT, durability=QoSDurabilityPolicy.TRANSIENT_LOCAL
+        )
+        self.cmd_vel = self.node.create_publisher(Twist, "/cmd_vel", latched)
+        self.diagnostics = self.node.create_publisher(DiagnosticArray, "/diagnostics", 10)
+        self.msgs = (Twist(), DiagnosticArray())
+        self.sent = 0
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._run, daemon=True)
+        self._thread.start()
+
+    def _run(self) -> None:
+        while not self._stop.wait(0.02):
+            self.cmd_vel.publish(self.msgs[0])
+            self.diagnostics.publish(self.msgs[1])
+            self.sent += 1
+
+    def close(self) -> None:
+        import rclpy
+
+        self._stop.set()
+        self._thread.join(timeout=5)
+        self.node.destroy_node()
+        rclpy.try_shutdown(context=self.ctx)
+
+
+def test_compression_none_writes_plain_chunks_and_the_offered_qos_of_each_topic(stack, tmp_path):
+    from rosbags.interfaces import QosDurability, QosReliability
+    from rosbags.rosbag2 import Reader
+
+    bag = tmp_path / "bag"
+    publishers = _Publishers()
+    try:
+        recorder = stack.recorder(bag, topics=["/cmd_vel", "/diagnostics"], compression="none", flush_period_s=0.1)
+        for topic in ("/cmd_vel", "/diagnostics"):
+            assert recorder.wait_for_line(rf"first message on {topic}\b", timeout=60), recorder.output
+        sent = publishers.sent
+        deadline = time.monotonic() + 30
+        while publishers.sent < sent + 50 and time.monotonic() < deadline:
+            time.sleep(0.05)  # about a second more, so that there are several 0.1 s chunks
+    finally:
+        publishers.close()
+    _stop(recorder, "recorder_node")
+    assert "(none chunks)" in recorder.output, recorder.output
+    assert "subscribed to /cmd_vel (best effort" in recorder.output, recorder.output
+
+    chunks = _chunk_compressions(next(bag.glob("*.mcap")))
+    assert len(chunks) >= 2 and set(chunks) == {""}, chunks  # uncompressed
+    with Reader(bag) as reader:
+        counts = Counter(connection.topic for connection, _, _ in reader.messages())
+    assert counts["/cmd_vel"] >= 20 and counts["/diagnostics"] >= 20, counts
+    qos = _offered_qos(bag)
+    expected = {
+        "/cmd_vel": (QosReliability.BEST_EFFORT, QosDurability.TRANSIENT_LOCAL),
+        "/diagnostics": (QosReliability.RELIABLE, QosDurability.VOLATILE),
+    }
+    for topic, policies in expected.items():
+        assert [(q.reliability, q.durability) for q in qos[topic]] == [policies], (topic, qos[topic])
+
+
+def test_an_unknown_compression_stops_the_recorder_at_start(stack, tmp_path):
+    recorder = stack.recorder(tmp_path / "bag", wait=False, compression="lz5")
+    assert recorder.wait(timeout=60) == 1, recorder.output
+    assert re.search(r"ERROR: cannot start: .*compression.*'lz5'", recorder.output), recorder.output
+    assert not (tmp_path / "bag").exists()
+
+
 # -- ROS-free --------------------------------------------------------------------------------------
-def _odometry_bag(path: Path, ticks: int, flush_every: int):
+def _odometry_bag(path: Path, ticks: int, flush_every: int, **writer_args):
     """A closed bag of ``ticks`` /odom messages flushed every ``flush_every``, plus the file's size after
     each flush (the places a kill can leave it)."""
     from nav_msgs.msg import Odometry
@@ -284,11 +420,12 @@ def _odometry_bag(path: Path, ticks: int, flush_every: int):
 
     from apc_controller.bags import BagWriter
 
-    writer = BagWriter(path, flush_period_s=3600.0)
+    writer = BagWriter(path, flush_period_s=3600.0, **writer_args)
     sizes = []
     for k in range(ticks):
         msg = Odometry()
         msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(k * 20_000_000, 1_000_000_000)
+        msg.pose.pose.position.x = 0.01 * k  # not all zeros
         writer.write("/odom", "nav_msgs/msg/Odometry", serialize_message(msg), k * 20_000_000)
         if (k + 1) % flush_every == 0:
             writer.flush()
@@ -297,12 +434,13 @@ def _odometry_bag(path: Path, ticks: int, flush_every: int):
     return writer.mcap_path, sizes
 
 
-def test_recovery_of_a_file_cut_at_any_byte(tmp_path):
+@pytest.mark.parametrize("compression", ["zstd", "none"])
+def test_recovery_of_a_file_cut_at_any_byte(tmp_path, compression):
     from rosbags.rosbag2 import Reader
 
     from apc_controller.bags import ScanResult, recover_bag, scan_mcap
 
-    mcap_file, flushes = _odometry_bag(tmp_path / "bag", ticks=60, flush_every=10)
+    mcap_file, flushes = _odometry_bag(tmp_path / "bag", ticks=60, flush_every=10, compression=compression)
     data = mcap_file.read_bytes()
     cut_dir = tmp_path / "cut"
     cut_dir.mkdir()
@@ -320,12 +458,114 @@ def test_recovery_of_a_file_cut_at_any_byte(tmp_path):
         assert len(stamps) >= previous
         previous = len(stamps)
     assert previous == 60 and scan.complete
+    assert scan.chunks == 6 and scan.compressions == {"zstd" if compression == "zstd" else ""}
 
     cut.write_bytes(data[: flushes[2][0] + 50])  # three flushes, then part of the next chunk
-    _, counts = recover_bag(cut_dir, tmp_path / "recovered")
-    assert counts == {"/odom": 30}
+    scan, counts = recover_bag(cut_dir, tmp_path / "recovered")
+    assert counts == {"/odom": 30} and scan.chunks == 3
     with Reader(tmp_path / "recovered") as reader:
         assert [t for _, t, _ in reader.messages()] == [k * 20_000_000 for k in range(30)]
+    assert set(_chunk_compressions(tmp_path / "recovered" / "recovered.mcap")) == {"zstd"}  # recover_bag's default
+
+
+def test_bag_chunks_are_zstd_by_default_and_uncompressed_when_off(tmp_path):
+    from rosbags.rosbag2 import Reader
+
+    from apc_controller.bags import BagWriter, make_typestore
+
+    typestore = make_typestore()
+    sizes, messages = {}, {}
+    for compression in ("zstd", "none"):
+        args = {} if compression == "zstd" else {"compression": "none"}
+        mcap_file, _ = _odometry_bag(tmp_path / compression, ticks=200, flush_every=25, **args)
+        chunks = _chunk_compressions(mcap_file)
+        assert chunks == ["zstd" if compression == "zstd" else ""] * 8, chunks
+        sizes[compression] = mcap_file.stat().st_size
+        with Reader(tmp_path / compression) as reader:  # rosbags reads either
+            messages[compression] = [  # CDR padding bytes are not initialised: compare the values
+                (t, typestore.deserialize_cdr(data, "nav_msgs/msg/Odometry").pose.pose.position.x)
+                for _, t, data in reader.messages()
+            ]
+            assert not reader.compression_format and not reader.compression_mode  # storage-level
+    assert messages["zstd"] == messages["none"] == [(k * 20_000_000, 0.01 * k) for k in range(200)]
+    assert sizes["zstd"] < 0.5 * sizes["none"], sizes
+    with pytest.raises(ValueError, match="compression"):
+        BagWriter(tmp_path / "lz5", compression="lz5")
+    assert not (tmp_path / "lz5").exists()
+
+
+def test_bag_offered_qos_is_read_back_by_rosbags(tmp_path):
+    from geometry_msgs.msg import Twist
+    from nav_msgs.msg import Odometry
+    from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+    from rclpy.serialization import serialize_message
+    from rosbags.interfaces import QosDurability, QosHistory, QosReliability
+
+    from apc_common.node_runtime import STREAM_QOS
+    from apc_controller.bags import BagWriter, recover_bag
+    from apc_controller.recorder_node import to_bag_qos
+
+    best_effort, transient_local = ReliabilityPolicy.BEST_EFFORT, DurabilityPolicy.TRANSIENT_LOCAL
+    latched = QoSProfile(depth=1, reliability=best_effort, durability=transient_local)
+    writer = BagWriter(tmp_path / "bag")
+    writer.add_connection("/odom", "nav_msgs/msg/Odometry", offered_qos=[to_bag_qos(STREAM_QOS)] * 2)
+    writer.add_connection("/cmd_vel", "geometry_msgs/msg/Twist", offered_qos=[to_bag_qos(latched)])
+    writer.write("/odom", "nav_msgs/msg/Odometry", serialize_message(Odometry()), 1)
+    writer.write("/cmd_vel", "geometry_msgs/msg/Twist", serialize_message(Twist()), 2)
+    writer.close()
+    for bag in (tmp_path / "bag", tmp_path / "recovered"):
+        if bag.name == "recovered":
+            recover_bag(tmp_path / "bag", bag)  # the QoS comes back from the MCAP channels
+        qos = _offered_qos(bag)
+        assert [(q.reliability, q.durability, q.history, q.depth) for q in qos["/odom"]] == [
+            (QosReliability.RELIABLE, QosDurability.VOLATILE, QosHistory.KEEP_LAST, 500)
+        ] * 2
+        assert [(q.reliability, q.durability) for q in qos["/cmd_vel"]] == [
+            (QosReliability.BEST_EFFORT, QosDurability.TRANSIENT_LOCAL)
+        ]
+    text = (tmp_path / "bag" / "metadata.yaml").read_text()
+    for key in ("history", "depth", "reliability", "durability", "deadline", "lifespan", "liveliness"):
+        assert f" {key}:" in text, key  # rosbag2 Jazzy's (version 9) profile fields
+    assert "liveliness_lease_duration:" in text and "avoid_ros_namespace_conventions:" in text
+
+
+def test_schemas_keep_the_comments_of_the_msg_files(tmp_path, monkeypatch):
+    from rclpy.serialization import serialize_message
+    from rosbags.typesys import get_types_from_msg
+
+    from apc_controller import bags
+    from apc_controller.recorder_node import DEFAULT_TOPICS, get_message
+
+    typestore = bags.make_typestore()
+    writer = bags.BagWriter(tmp_path / "bag", typestore=typestore)
+    for k, (topic, msgtype) in enumerate(DEFAULT_TOPICS.items()):
+        writer.write(topic, msgtype, serialize_message(get_message(msgtype)()), k)
+    writer.close()
+    with open(writer.mcap_path, "rb") as stream:
+        from mcap.reader import make_reader
+
+        schemas = {s.name: s.data.decode() for s in make_reader(stream).get_summary().schemas.values()}
+    assert set(schemas) == set(DEFAULT_TOPICS.values())
+    for msgtype, text in schemas.items():
+        generated, _ = typestore.generate_msgdef(msgtype, ros_version=2)
+        own = bags._msg_file(msgtype).read_text()
+        comments = [line for line in own.splitlines() if line.lstrip().startswith("#")]
+        assert comments and comments[0] in text, f"{msgtype}: its .msg comments are not in the schema"
+        assert text.count("\nMSG: ") == generated.count("\nMSG: ")  # every dependency, once
+        assert get_types_from_msg(text, msgtype) == get_types_from_msg(generated, msgtype), msgtype
+    assert "# This is a message to hold data from an IMU" in schemas["sensor_msgs/msg/Imu"]
+    # the mcap-ros2 decoder (read_bag) and rosbags both read the commented schemas
+    assert sorted(topic for topic, _, _ in bags.read_bag(tmp_path / "bag")) == sorted(DEFAULT_TOPICS)
+    from rosbags.rosbag2 import Reader
+
+    with Reader(tmp_path / "bag") as reader:
+        assert {c.topic: c.msgdef.data for c in reader.connections} == {
+            t: schemas[m] for t, m in DEFAULT_TOPICS.items()
+        }
+    # a .msg file that cannot be found: the generated (comment-free) definition
+    monkeypatch.setattr(bags, "_msg_file", lambda msgtype: None)
+    generated, _ = typestore.generate_msgdef("sensor_msgs/msg/Imu", ros_version=2)
+    assert bags.message_definition(typestore, "sensor_msgs/msg/Imu") == generated
 
 
 @pytest.mark.parametrize("kind", ["missing", "empty directory", "not mcap"])

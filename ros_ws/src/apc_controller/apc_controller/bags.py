@@ -4,27 +4,36 @@ PyPI has no rosbag2, so the recorder node writes real rosbag2 bags (metadata.yam
 in rosbag2's MCAP layout ("ros2" profile, ``ros2msg`` schemas named by type, ``cdr`` channels with
 ``offered_qos_profiles`` metadata, a ``rosbag2`` metadata record); the project's own message types
 are registered from their .msg files, so the RIHS01 type hashes equal rosidl's and any ROS 2 tool
-(``ros2 bag``, rosbags, the mcap readers) can read the bags.
+(``ros2 bag``, rosbags, the mcap readers) can read the bags. A schema is the concatenated .msg text
+of the type and its dependencies, comments included, as rosbag2 writes it (:func:`message_definition`;
+the comment-free definition rosbags generates where a .msg file cannot be found).
+
+Chunks are compressed with zstd by default (``compression="none"`` turns it off), as rosbag2's MCAP
+storage can do (a storage-level compression: metadata.yaml's ``compression_format`` and
+``compression_mode`` stay empty, as rosbag2 and rosbags leave them). The stack's bags come out 2.8
+times smaller (1.40 MB against 3.95 MB for a 30 s run, ``scripts/benchmarks/recorder_stall.py``
+prints the size) for no measurable CPU on the recording path.
 
 Durability against a killed recorder: messages collect in an in-memory MCAP chunk, and the chunk is
-written out and the file flushed to the OS every ``flush_period_s`` (and whenever it grows past
-``chunk_size_bytes``). A SIGKILL therefore loses at most the last ``flush_period_s`` of messages (plus
-what the middleware had not yet handed over); the file it leaves has no summary and no
-metadata.yaml, and :func:`recover_bag` rebuilds a complete bag from its intact chunks. The price of
-a short period is more, smaller chunks: each adds a chunk record, a message-index record per topic,
-a chunk-index entry in the summary and one write system call (message indexes themselves cost 16
-bytes a message whatever the chunking). On the stack's bags that is +0.2 % in size at 0.5 s and
-+1.3 % at 0.1 s against 1 MiB chunks, which a kill would lose ~5 s of; the write cost per message
-does not change measurably. Chunks are not compressed (compression works per chunk, so short chunks
-would compress worse, and it would cost CPU on the recording path). Flushing hands the data to the
-OS, it does not fsync: a killed process loses nothing flushed, a power cut may.
+compressed, written out and the file flushed to the OS every ``flush_period_s`` (and whenever it
+grows past ``chunk_size_bytes``). A SIGKILL therefore loses at most the last ``flush_period_s`` of
+messages (plus what the middleware had not yet handed over); the file it leaves has no summary and no
+metadata.yaml, and :func:`recover_bag` rebuilds a complete bag from its intact chunks, compressed or
+not. The price of a short period is more, smaller chunks: each adds a chunk record, a message-index
+record per topic, a chunk-index entry in the summary and one write system call (message indexes
+themselves cost 16 bytes a message whatever the chunking), and compression works per chunk, so short
+chunks compress worse. Against 1 MiB chunks, which a kill would lose ~5 s of, that is +3 % in size at
+0.5 s and +11 % at 0.1 s with zstd (+0.3 % and +1.6 % uncompressed); the write cost per message does
+not change measurably. Flushing hands the data to the OS, it does not fsync: a killed process loses
+nothing flushed, a power cut may.
 """
 
 from __future__ import annotations
 
+import re
 import time
 from collections.abc import Iterator, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from importlib.metadata import version
 from io import BytesIO, StringIO
 from pathlib import Path
@@ -34,6 +43,7 @@ from mcap.writer import Writer as McapWriter
 from rosbags.interfaces import Qos
 from rosbags.rosbag2.metadata import dump_qos_v9, parse_qos
 from rosbags.typesys import Stores, get_types_from_msg, get_typestore
+from rosbags.typesys.msg import normalize_msgtype
 from ruamel.yaml import YAML
 
 APC_MSG_PACKAGE = "apc_msgs"
@@ -43,6 +53,10 @@ DEFAULT_FLUSH_PERIOD_S = 0.5
 #: A chunk is also written out when it grows past this (bursts faster than the flush period).
 DEFAULT_CHUNK_SIZE_BYTES = 1024 * 1024
 IDL_PREFIX = "=" * 80 + "\nIDL: "
+MSG_SEPARATOR = "=" * 80 + "\nMSG: "
+#: Chunk compression by name (the recorder's ``compression`` parameter).
+COMPRESSIONS = {"zstd": CompressionType.ZSTD, "none": CompressionType.NONE}
+DEFAULT_COMPRESSION = "zstd"
 
 
 def _apc_msg_dir() -> Path:
@@ -62,6 +76,50 @@ def make_typestore():
         types.update(get_types_from_msg(msg_file.read_text(), f"{APC_MSG_PACKAGE}/msg/{msg_file.stem}"))
     typestore.register(types)
     return typestore
+
+
+def _msg_file(msgtype: str) -> Path | None:
+    """The installed .msg file of 'pkg/msg/Type' (apc_msgs: also the source tree), or None."""
+    package, _, name = normalize_msgtype(msgtype).split("/")
+    if package == APC_MSG_PACKAGE:
+        folder = _apc_msg_dir()
+    else:
+        try:
+            from ament_index_python.packages import get_package_share_directory
+
+            folder = Path(get_package_share_directory(package)) / "msg"
+        except Exception:  # no ament index, or a package it does not know
+            return None
+    path = folder / f"{name}.msg"
+    return path if path.is_file() else None
+
+
+def message_definition(typestore, msgtype: str) -> str:
+    """The ``ros2msg`` schema of ``msgtype``: its .msg file and those of its dependencies, comments kept.
+
+    The dependencies and their order are those of the definition rosbags generates (which has no
+    comments); each follows a separator line and ``MSG: pkg/Type``, as rosbag2 concatenates them. That
+    generated definition is returned instead when a .msg file is not installed, when the type is not a
+    .msg type, or when the commented text does not parse to the same types (so a schema never
+    disagrees with the type hash).
+    """
+    generated, _ = typestore.generate_msgdef(msgtype, ros_version=2)
+    if generated.startswith(IDL_PREFIX):
+        return generated
+    names = [msgtype, *re.findall(r"^MSG: (\S+)$", generated, re.M)]
+    texts = []
+    for name in names:
+        path = _msg_file(name)
+        if path is None:
+            return generated
+        text = path.read_text("utf8")
+        texts.append(text if text.endswith("\n") else text + "\n")
+    commented = texts[0] + "".join(f"{MSG_SEPARATOR}{name}\n{text}" for name, text in zip(names[1:], texts[1:]))
+    try:
+        same = get_types_from_msg(commented, msgtype) == get_types_from_msg(generated, msgtype)
+    except Exception:  # rosbags cannot parse it: a reader might not either
+        same = False
+    return commented if same else generated
 
 
 def _yaml_text(data: object) -> str:
@@ -86,7 +144,8 @@ class BagWriter:
     """A rosbag2 MCAP bag being written; ``write(topic, msgtype, cdr_bytes, stamp_ns)``.
 
     The directory ``path`` is created (it must not exist) and holds ``<name>.mcap``; ``close()``
-    writes the MCAP summary and metadata.yaml. See the module docstring for the flush period.
+    writes the MCAP summary and metadata.yaml. ``compression`` is the chunks': ``"zstd"`` or
+    ``"none"``. See the module docstring for the flush period.
     """
 
     def __init__(
@@ -95,16 +154,20 @@ class BagWriter:
         flush_period_s: float = DEFAULT_FLUSH_PERIOD_S,
         chunk_size_bytes: int = DEFAULT_CHUNK_SIZE_BYTES,
         typestore=None,
+        compression: str = DEFAULT_COMPRESSION,
     ) -> None:
         self.path = Path(path)
+        if compression not in COMPRESSIONS:
+            raise ValueError(f"chunk compression must be one of {sorted(COMPRESSIONS)}, not {compression!r}")
         if self.path.exists():
             raise FileExistsError(f"bag {self.path} already exists; choose a new output path")
+        self.compression = compression
         self.typestore = typestore if typestore is not None else make_typestore()
         self.flush_period_s = float(flush_period_s)
         self.path.mkdir(mode=0o755, parents=True)
         self.mcap_path = self.path / f"{self.path.name}.mcap"
         self._stream = self.mcap_path.open("xb")
-        self._mcap = McapWriter(self._stream, chunk_size=int(chunk_size_bytes), compression=CompressionType.NONE)
+        self._mcap = McapWriter(self._stream, chunk_size=int(chunk_size_bytes), compression=COMPRESSIONS[compression])
         self._mcap.start(profile="ros2", library=f"apc_controller (mcap {version('mcap')})")
         self._stream.flush()  # a file killed before its first chunk is still an MCAP file (with nothing in it)
         self._schemas: dict[str, int] = {}
@@ -126,11 +189,12 @@ class BagWriter:
         rihs01: str | None = None,
         offered_qos: Sequence[Qos] = (),
     ) -> None:
-        """Register ``topic`` of ``msgtype`` once (the definition and hash come from the typestore when not given)."""
+        """Register ``topic`` of ``msgtype`` once, with the publishers' ``offered_qos`` (one profile each);
+        the definition (:func:`message_definition`) and the hash come from the typestore when not given."""
         if topic in self._topics:
             return
         if msgdef is None:
-            msgdef, _ = self.typestore.generate_msgdef(msgtype, ros_version=2)
+            msgdef = message_definition(self.typestore, msgtype)
         if rihs01 is None:
             rihs01 = self.typestore.hash_rihs01(msgtype)
         if msgtype not in self._schemas:
@@ -266,6 +330,8 @@ class ScanResult:
     intact_bytes: int = 0  # where the last intact record ends
     file_bytes: int = 0
     messages: int = 0
+    chunks: int = 0  # intact chunks
+    compressions: set[str] = field(default_factory=set)  # of the intact chunks ("" = uncompressed)
 
 
 def _records(stream, start: int, size: int) -> Iterator[tuple[int, int, bytes]]:
@@ -314,8 +380,11 @@ def scan_mcap(mcap_file: Path, result: ScanResult | None = None) -> Iterator:
                 elif opcode == Opcode.MESSAGE:
                     records = [Message.read(stream, len(body))]
                 elif opcode == Opcode.CHUNK:
-                    # CRC-checked: a damaged chunk (not just a cut-off one) ends the intact part too
-                    records = breakup_chunk(Chunk.read(stream), validate_crc=True)
+                    # decompressed and CRC-checked: a damaged chunk (not just a cut-off one) ends the intact part too
+                    chunk = Chunk.read(stream)
+                    records = breakup_chunk(chunk, validate_crc=True)
+                    result.chunks += 1
+                    result.compressions.add(chunk.compression)
                 else:
                     records = []  # header, message indexes, metadata: rebuilt by the writer
             except Exception:  # a record that does not parse or check ends the intact part
@@ -342,18 +411,20 @@ def find_mcap(bag: Path) -> Path:
     return files[0]
 
 
-def recover_bag(bag: Path, output: Path) -> tuple[ScanResult, dict[str, int]]:
-    """Write a new, complete bag at ``output`` from what is intact in ``bag``'s MCAP file.
+def recover_bag(bag: Path, output: Path, compression: str = DEFAULT_COMPRESSION) -> tuple[ScanResult, dict[str, int]]:
+    """Write a new, complete bag at ``output`` from what is intact in ``bag``'s MCAP file (its chunks
+    compressed or not; the new bag's are ``compression``'s).
 
-    Returns the scan and the messages recovered per topic. Channels keep their type definition,
-    type hash and offered QoS; messages keep their log and publish times and their order.
+    Returns the scan and the messages recovered per topic. Channels keep their type definition
+    (comments included), type hash and offered QoS; messages keep their log and publish times and
+    their order.
     """
     from mcap.records import Channel, Message, Schema
 
     scan = ScanResult()
     records = scan_mcap(find_mcap(bag), scan)
     first = next(records, None)  # a non-MCAP file raises here, before the output exists
-    writer = BagWriter(output)
+    writer = BagWriter(output, compression=compression)
     try:
         schemas: dict[int, Schema] = {}
         topic_of: dict[int, tuple[str, str]] = {}

@@ -13,6 +13,10 @@ How it keeps from losing messages:
     0.5 s, at most ``drain_timeout_s``), then closes the bag.
   - The bag is flushed to disk every ``flush_period_s`` (apc_controller.bags), so a SIGKILL loses at
     most that much; ``scripts/recover_bag.py`` turns what a kill left into a complete bag.
+
+Each topic's ``offered_qos_profiles`` (metadata.yaml and the MCAP channel) are the QoS its publishers
+offered when it was subscribed, as rosbag2 records them (``ros2 bag play`` adapts its publishers to
+them); chunks are zstd-compressed unless ``compression`` is ``none``.
 """
 
 from __future__ import annotations
@@ -29,7 +33,7 @@ from rclpy.topic_endpoint_info import TopicEndpointInfo
 from rosbags.interfaces import Qos, QosDurability, QosHistory, QosLiveliness, QosReliability, QosTime
 
 from apc_common.node_runtime import EXECUTOR_PARAMETER, Parameter, declare_parameters, run_node, spin_until_stopped
-from apc_controller.bags import DEFAULT_FLUSH_PERIOD_S, BagWriter
+from apc_controller.bags import COMPRESSIONS, DEFAULT_COMPRESSION, DEFAULT_FLUSH_PERIOD_S, BagWriter
 
 DEFAULT_TOPICS = {
     "/joint_states": "sensor_msgs/msg/JointState",
@@ -78,6 +82,12 @@ PARAMETERS: tuple[Parameter, ...] = (
         read_only=True,
         low=0.0,
         high=60.0,
+    ),
+    Parameter(
+        "compression",
+        DEFAULT_COMPRESSION,
+        f"chunk compression of the bag: {' or '.join(repr(c) for c in COMPRESSIONS)}",
+        read_only=True,
     ),
     EXECUTOR_PARAMETER,
 )
@@ -157,7 +167,10 @@ class RecorderNode(Node):
             raise ValueError(f"recorder_node knows the types of {sorted(DEFAULT_TOPICS)}, not of {unknown}")
         if self.queue_depth < 1:
             raise ValueError(f"parameter queue_depth must be >= 1, got {self.queue_depth}")
-        self.bag = BagWriter(output, flush_period_s=self.get_parameter("flush_period_s").value)
+        compression = self.get_parameter("compression").value
+        if compression not in COMPRESSIONS:
+            raise ValueError(f"parameter compression must be one of {sorted(COMPRESSIONS)}, got {compression!r}")
+        self.bag = BagWriter(output, flush_period_s=self.get_parameter("flush_period_s").value, compression=compression)
         self._pending = {topic: DEFAULT_TOPICS[topic] for topic in topics}  # not subscribed yet
         self._qos: dict[str, QoSProfile] = {}  # topic -> its subscription's QoS
         self._warned: set[str] = set()
@@ -170,7 +183,7 @@ class RecorderNode(Node):
         self.create_timer(DISCOVERY_PERIOD_S, self._discover, clock=wall)
         self.create_timer(max(self.bag.flush_period_s, 0.05), self._flush, clock=wall)
         self._discover()
-        self.get_logger().info(f"recorder_node started: {len(topics)} topics -> {output}")
+        self.get_logger().info(f"recorder_node started: {len(topics)} topics -> {output} ({compression} chunks)")
 
     # -- subscriptions -------------------------------------------------------------------------
     def _discover(self) -> None:

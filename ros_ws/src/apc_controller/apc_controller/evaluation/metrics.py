@@ -8,6 +8,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
+from scipy import stats
 
 from apc_sim.reward import (
     normalised_tracking,  # the one definition: (r_vel + r_ang) / 4
@@ -17,49 +18,21 @@ from apc_sim.reward import (
 FAULT_THRESHOLD = 0.5
 
 
-# Student-t 0.975 quantiles by degrees of freedom 1..29 (index = dof; no scipy here); 1.96 beyond.
-T_975_BY_DOF = (
-    math.nan,
-    12.706,
-    4.303,
-    3.182,
-    2.776,
-    2.571,
-    2.447,
-    2.365,
-    2.306,
-    2.262,
-    2.228,
-    2.201,
-    2.179,
-    2.160,
-    2.145,
-    2.131,
-    2.120,
-    2.110,
-    2.101,
-    2.093,
-    2.086,
-    2.080,
-    2.074,
-    2.069,
-    2.064,
-    2.060,
-    2.056,
-    2.052,
-    2.048,
-    2.045,
-)
+def t_quantile(probability: float, dof: float) -> float:
+    """The ``probability`` quantile of Student's t with ``dof`` degrees of freedom (scipy.stats.t.ppf)."""
+    return float(stats.t.ppf(probability, dof))
 
 
 def mean_ci95(values: np.ndarray) -> tuple[float, float]:
-    """Mean and the half-width of its 95 % confidence interval (Student t up to 30 values, normal beyond)."""
+    """Mean and the half-width of its 95 % confidence interval: Student t with n - 1 degrees of freedom
+    (t_0.975 = 2.0096 at 50 values; scipy.stats), times the standard error. An infinite half-width
+    for one value, (nan, nan) for none."""
     values = np.asarray(values, float).ravel()
     if values.size == 0:
         return math.nan, math.nan
     if values.size == 1:
         return float(values[0]), math.inf
-    t = T_975_BY_DOF[values.size - 1] if values.size <= len(T_975_BY_DOF) else 1.96
+    t = t_quantile(0.975, values.size - 1)
     return float(values.mean()), float(t * values.std(ddof=1) / math.sqrt(values.size))
 
 
@@ -146,33 +119,44 @@ def fault_detection(
 
     A failure (true health drops below ``threshold``) is identified when, within ``window_s``, the failed
     thruster's estimate is below the threshold while every healthy thruster's is above it. Returns the
-    failures, the identified ones, their delays [s], and the false-alarm fraction of healthy
-    thruster-time (estimate below threshold while truly healthy).
+    failures, the identified ones, their delays [s], the false-alarm fraction of healthy
+    thruster-time (estimate below threshold while truly healthy), and per identified failure the
+    fraction of the steps from identification to the end of that failure (or of the run) on which the
+    failed thruster's estimate stays below the threshold (``held_fractions``).
     """
     health_estimate, health_true = np.asarray(health_estimate), np.asarray(health_true)
     failed_true = health_true < threshold
     flagged = health_estimate < threshold
-    failures, delays = 0, []
+    failures, delays, held = 0, [], []
     window = int(round(window_s / dt_s))
     for thruster in range(health_true.shape[1]):
         onsets = np.flatnonzero(failed_true[1:, thruster] & ~failed_true[:-1, thruster]) + 1
         for onset in onsets:
             failures += 1
+            recovered = np.flatnonzero(~failed_true[onset:, thruster])
+            end = onset + (recovered[0] if recovered.size else health_true.shape[0] - onset)
             for t in range(onset, min(onset + window + 1, health_true.shape[0])):
                 others_ok = np.all(flagged[t] == failed_true[t])
                 if flagged[t, thruster] and others_ok:
                     delays.append((t - onset) * dt_s)
+                    held.append(float(flagged[t:end, thruster].mean()))
                     break
     healthy = ~failed_true
     false_alarms = float((flagged & healthy).sum() / max(healthy.sum(), 1))
-    return {"failures": failures, "identified": len(delays), "delays_s": delays, "false_alarm_rate": false_alarms}
+    return {
+        "failures": failures,
+        "identified": len(delays),
+        "delays_s": delays,
+        "false_alarm_rate": false_alarms,
+        "held_fractions": held,
+    }
 
 
 def wilson_ci95(successes: int, trials: int) -> tuple[float, float]:
     """Wilson score 95 % interval (low, high) of a binomial fraction ((nan, nan) without trials)."""
     if trials <= 0:
         return (math.nan, math.nan)
-    z = 1.959964
+    z = float(stats.norm.ppf(0.975))  # 1.959964
     p = successes / trials
     centre = (p + z * z / (2 * trials)) / (1 + z * z / trials)
     half = z * math.sqrt(p * (1 - p) / trials + z * z / (4 * trials * trials)) / (1 + z * z / trials)
@@ -184,7 +168,10 @@ def summarise_fault_runs(runs: list[dict]) -> dict:
     failures = sum(r["failures"] for r in runs)
     identified = sum(r["identified"] for r in runs)
     delays = [d for r in runs for d in r["delays_s"]]
+    held = [h for r in runs for h in r.get("held_fractions", [])]
     return {
+        "held_after_identification": float(np.mean(held)) if held else math.nan,
+        "held_after_identification_min": float(np.min(held)) if held else math.nan,
         "failures": failures,
         "identified": identified,
         "identified_fraction": identified / failures if failures else math.nan,
@@ -197,6 +184,7 @@ def summarise_fault_runs(runs: list[dict]) -> dict:
 __all__ = [
     "normalised_tracking",
     "mean_ci95",
+    "t_quantile",
     "steady_state_mask",
     "velocity_rmse",
     "command_following",
