@@ -7,7 +7,11 @@
   python scripts/evaluate.py --report-only         # rebuild EVALUATION.md from the stored evaluation.json
 
 Writes policies/<name>/evaluation.json, adds "final_metrics" to each manifest, and regenerates
-policies/EVALUATION.md (the tables policies/README.md summarises).
+policies/EVALUATION.md (the tables policies/README.md summarises). The model-based controllers are rows
+of the same tables (``--controllers``, results in policies/controllers/<name>.json): "allocation", the
+velocity loop + thrust allocation fed by apc32's student and predictor (apc_node's
+``controller:=allocation``), and "allocation_oracle", the same fed by the true disturbance and health
+(evaluation only: no robot knows them).
 --teacher evaluates a stage-1 checkpoint with its teacher encoder on the true privileged vector (before
 any student exists; same protocol) and only prints (and, with --json, writes its per-episode results for
 scripts/analysis/compare_results.py); --config / --set must match the run's (train.py's).
@@ -25,9 +29,11 @@ from pathlib import Path
 
 import numpy as np
 
+from apc_controller.allocation.controller import AllocationPolicy
 from apc_controller.evaluation.evaluate import (
     PUSH_DIRECTIONS,
     SCENARIO_PUSH_ERROR_BAR_N,
+    SCENARIO_PUSH_N,
     SCENARIO_VX_MPS,
     SCENARIO_VX_TOLERANCE_MPS,
     THRUST_BANDS_N,
@@ -35,6 +41,7 @@ from apc_controller.evaluation.evaluate import (
     compare,
     evaluate_command_response,
     evaluate_faults,
+    evaluate_push_rejection,
     evaluate_scenarios,
     evaluate_tracking,
 )
@@ -43,6 +50,17 @@ from apc_controller.learning.bundle import MANIFEST_FILE, PolicyBundle
 from apc_controller.learning.config import KNOWN_CONFIGS, apply_override, make_config
 
 REPO = Path(__file__).resolve().parents[1]
+CONTROLLERS = ("allocation", "allocation_oracle")
+CONTROLLERS_DIR = "controllers"
+ESTIMATOR = "apc32_allocation"
+
+
+def is_estimator_only(path: Path) -> bool:
+    """A bundle whose student was trained under the allocation controller: it is that controller's
+    estimator (the "allocation" row), not a policy of its own."""
+    manifest = json.loads((path / MANIFEST_FILE).read_text())
+    stage2 = (manifest.get("config") or {}).get("stage2") or {}
+    return stage2.get("acting_controller") == "allocation"
 
 
 def _fmt(pair) -> str:
@@ -173,6 +191,18 @@ def main() -> int:
         "--json", type=Path, default=None, help="with --teacher: also write the results (per episode) to this file"
     )
     parser.add_argument(
+        "--controllers",
+        nargs="*",
+        default=list(CONTROLLERS),
+        choices=CONTROLLERS,
+        help="model-based controllers evaluated beside the bundles (none: --controllers with no name)",
+    )
+    parser.add_argument(
+        "--estimator",
+        default=ESTIMATOR,
+        help="the bundle whose student and predictor feed the allocation controller",
+    )
+    parser.add_argument(
         "--report-only",
         action="store_true",
         help="rebuild EVALUATION.md from the bundles' evaluation.json files, evaluating nothing",
@@ -186,7 +216,9 @@ def main() -> int:
         except (ValueError, FileNotFoundError) as error:
             parser.error(str(error))
 
-    names = args.policies or sorted(p.name for p in args.root.iterdir() if (p / MANIFEST_FILE).exists())
+    names = args.policies or sorted(
+        p.name for p in args.root.iterdir() if (p / MANIFEST_FILE).exists() and not is_estimator_only(p)
+    )
     if args.report_only:
         results = {}
         for name in names:
@@ -194,8 +226,14 @@ def main() -> int:
             if not path.exists():
                 parser.error(f"{path} does not exist: evaluate {name} first")
             results[name] = json.loads(path.read_text())
+        for name in args.controllers:
+            path = args.root / CONTROLLERS_DIR / f"{name}.json"
+            if path.exists():
+                results[name] = json.loads(path.read_text())
     else:
         results = {name: evaluate_bundle(args, name) for name in names}
+        for name in args.controllers:
+            results[name] = evaluate_controller(args, name)
     try:
         lines = report(results, args)
     except ValueError as error:
@@ -205,9 +243,8 @@ def main() -> int:
     return 0
 
 
-def evaluate_bundle(args: argparse.Namespace, name: str) -> dict:
-    """Evaluate one bundle; write its evaluation.json and the manifest's final_metrics."""
-    bundle = PolicyBundle(args.root / name)
+def evaluate_policy(args: argparse.Namespace, bundle) -> dict:
+    """The whole protocol for one policy (a bundle or a model-based controller)."""
     start = time.monotonic()
     result = {
         "tracking": {},
@@ -223,7 +260,25 @@ def evaluate_bundle(args: argparse.Namespace, name: str) -> dict:
     result["hold_still"] = evaluate_command_response(
         bundle, np.zeros((1, 4)), args.scenario_episodes, args.seed + 3, nthread=args.threads
     )[0]
+    result["push_rejection"] = evaluate_push_rejection(bundle, args.scenario_episodes, args.seed + 4)
     result["eval_wall_time_s"] = time.monotonic() - start
+    return result
+
+
+def evaluate_controller(args: argparse.Namespace, name: str) -> dict:
+    """Evaluate a model-based controller (:data:`CONTROLLERS`); writes policies/controllers/<name>.json."""
+    estimator = None if name == "allocation_oracle" else PolicyBundle(args.root / args.estimator)
+    result = evaluate_policy(args, AllocationPolicy(estimator))
+    result["estimator"] = "true privileged vector" if estimator is None else args.estimator
+    (args.root / CONTROLLERS_DIR).mkdir(exist_ok=True)
+    (args.root / CONTROLLERS_DIR / f"{name}.json").write_text(json.dumps(result, indent=1))
+    print(f"[evaluate] {name}: done in {result['eval_wall_time_s']:.0f} s", flush=True)
+    return result
+
+
+def evaluate_bundle(args: argparse.Namespace, name: str) -> dict:
+    """Evaluate one bundle; write its evaluation.json and the manifest's final_metrics."""
+    result = evaluate_policy(args, PolicyBundle(args.root / name))
     (args.root / name / "evaluation.json").write_text(json.dumps(result, indent=1))
     manifest_path = args.root / name / MANIFEST_FILE
     manifest = json.loads(manifest_path.read_text())
@@ -303,18 +358,26 @@ def report(results: dict[str, dict], args: argparse.Namespace) -> list[str]:
         "Thruster-fault detection (one thruster fails per episode at a random time in 5-15 s, "
         "F = 50 N): identified = the failed thruster's estimate < 0.5 and all others > 0.5 within 1 s.",
         "",
-        "| policy | failures | identified (95 % CI) | median delay [s] | false-alarm rate | tracking with fault |",
-        "|---|---|---|---|---|---|",
+        "| policy | failures | identified (95 % CI) | median delay [s] | false-alarm rate | held after "
+        "identification (min) | tracking with fault |",
+        "|---|---|---|---|---|---|---|",
     ]
     for name, result in results.items():
         f = result["faults"]
-        if f:
+        if "failures" in f:
             low, high = f["identified_fraction_ci95"]
+            held = (
+                f"{f['held_after_identification']:.3f} ({f['held_after_identification_min']:.2f})"
+                if "held_after_identification" in f
+                else "-"
+            )
             lines.append(
                 f"| {name} | {f['failures']} | {f['identified_fraction']:.2f} ({low:.2f}-{high:.2f}) | "
                 f"{f['median_delay_s']:.2f} | "
-                f"{f['false_alarm_rate']:.3f} | {_fmt(f['tracking_with_fault'])} |"
+                f"{f['false_alarm_rate']:.3f} | {held} | {_fmt(f['tracking_with_fault'])} |"
             )
+        elif "tracking_with_fault" in f:
+            lines.append(f"| {name} | - | - | - | - | - | {_fmt(f['tracking_with_fault'])} |")
     bands = [f"{low:g}-{high:g} N" if high is not None else f">= {low:g} N" for low, high in THRUST_BANDS_N]
     lines += [
         "",
@@ -325,7 +388,7 @@ def report(results: dict[str, dict], args: argparse.Namespace) -> list[str]:
         "|---" * (len(bands) + 1) + "|",
     ]
     for name, result in results.items():
-        if result["faults"]:
+        if "by_failed_thruster_thrust" in result["faults"]:
             lines.append(
                 f"| {name} | "
                 + " | ".join(
@@ -387,6 +450,28 @@ def report(results: dict[str, dict], args: argparse.Namespace) -> list[str]:
                 + " | ".join(f"{v:+.3f}" for v in row["response"])
                 + f" | {row['linear_error_mps']:.3f} ± {row['linear_error_ci95_mps']:.3f} |"
             )
+    pushed = {name: result["push_rejection"] for name, result in results.items() if "push_rejection" in result}
+    if pushed:
+        lines += [
+            "",
+            f"Told to hold still against a held {SCENARIO_PUSH_N:g} N push from the reset, along the horizontal body "
+            f"x / y or world z (`evaluate_push_rejection`), {protocol['scenario_episodes']} seeded episodes: the "
+            "drift speed over 5-10 s [m/s], mean ± 95 % half-width, and the terminated episodes in brackets where "
+            "any. The attainable-force envelope (docs/robot_model.md) holds more than 100 N along every one of "
+            "these directions, so each can be held.",
+            "",
+            "| policy | " + " | ".join("+y" if d == "push" else d[len("push_") :] for d in PUSH_DIRECTIONS) + " |",
+            "|---" * (len(PUSH_DIRECTIONS) + 1) + "|",
+        ]
+        for name, rows in pushed.items():
+            cells = []
+            for direction in PUSH_DIRECTIONS:
+                r = rows[direction]
+                cells.append(
+                    f"{r['drift_mps']:.3f} ± {r['drift_ci95_mps']:.3f}"
+                    + (f" ({r['terminated']})" if r["terminated"] else "")
+                )
+            lines.append(f"| {name} | " + " | ".join(cells) + " |")
     if "apc32" in results and "ppo" in results:
         comparisons = {
             level: compare(results["apc32"]["tracking"][level], results["ppo"]["tracking"][level])

@@ -174,6 +174,13 @@ def main() -> int:
     """Run the mission and write its report; returns 0 when the report has samples, else 1."""
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--policy", type=Path, default=REPO / "policies" / "apc32")
+    parser.add_argument(
+        "--controller",
+        choices=("policy", "allocation"),
+        default="policy",
+        help="apc_node's controller: the policy of --policy, or the allocation controller fed by --estimator",
+    )
+    parser.add_argument("--estimator", type=Path, default=REPO / "policies" / "apc32_allocation")
     parser.add_argument("--mission", type=Path, default=REPO / "scripts" / "missions" / "default.json")
     parser.add_argument("--out", type=Path, default=None)
     parser.add_argument("--seed", type=int, default=0)
@@ -193,7 +200,12 @@ def main() -> int:
         procs["apc"] = start(
             "apc_controller",
             "apc_node",
-            {"policy_path": str(args.policy), "use_sim_time": "true"},
+            {
+                "policy_path": str(args.policy),
+                "controller": args.controller,
+                "estimator_path": str(args.estimator),
+                "use_sim_time": "true",
+            },
             out / "apc_node.log",
         )
         wait_for_line(out / "recorder.log", "recorder_node started", procs["recorder"])
@@ -235,8 +247,11 @@ def main() -> int:
         f"[mission] {mission['duration_s']:.0f} s of sim time in {wall_s:.1f} s wall "
         f"({mission['duration_s'] / wall_s:.1f}x real time)"
     )
+    controlled_by = (
+        args.policy.name if args.controller == "policy" else f"the allocation controller ({args.estimator.name})"
+    )
     result = write_report(
-        bag, out, title=f"APC mission: {args.mission.stem} with {args.policy.name}", start_time_s=start_time_s
+        bag, out, title=f"APC mission: {args.mission.stem} with {controlled_by}", start_time_s=start_time_s
     )
     print((out / "report.md").read_text())
     print(f"[mission] report: {out / 'report.md'}  plot: {out / 'plot.png'}  bag: {bag}")

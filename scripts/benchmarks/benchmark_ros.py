@@ -6,8 +6,9 @@
 
 Prints, with the targets:
   1. apc_node compute per tick, p50 / p99: in-process timing (this process) of what one controller
-     step does (ControllerStep.step: observation build, policy, action mapping), and the same figure
-     measured inside the running apc_node and reported on /diagnostics;
+     step does (ControllerStep.step: observation build, policy, action mapping), for the policy and for
+     controller:=allocation (estimator, velocity loop, allocation), and the policy's figure measured
+     inside the running apc_node and reported on /diagnostics;
   2. lockstep sim + controller speed as a multiple of real time (sim seconds / wall seconds);
   3. realtime mode (real_time_factor 1): p99 of |period - 20 ms| of the /clock and /joint_states
      arrival times in a subscriber.
@@ -69,18 +70,21 @@ def sleep_lateness(seconds: float) -> np.ndarray:
     return np.array(late)
 
 
-def in_process_compute(policy: Path, ticks: int) -> np.ndarray:
-    """Seconds per controller step (ControllerStep.step: observation, policy, action mapping), timed in
-    this process on states of the simulator."""
+def in_process_compute(policy: Path, ticks: int, controller_kind: str = "policy") -> np.ndarray:
+    """Seconds per controller step (ControllerStep.step: observation, policy or allocation, action
+    mapping), timed in this process on states of the simulator. ``controller_kind`` as apc_node's
+    ``controller`` parameter; for "allocation" ``policy`` is the estimator bundle."""
     import torch
 
+    from apc_controller.allocation.controller import AllocationPolicy
     from apc_controller.controller_step import ControllerStep
     from apc_controller.learning.bundle import PolicyBundle
     from apc_sim.simulator import Simulator
 
     torch.set_num_threads(1)
     sim = Simulator(seed=0)
-    controller = ControllerStep(PolicyBundle(policy), 1)
+    bundle = PolicyBundle(policy)
+    controller = ControllerStep(AllocationPolicy(bundle) if controller_kind == "allocation" else bundle, 1)
     cmd, times = np.array([0.5, 0.0, 0.0, 0.0]), []
     try:
         for k in range(ticks + 50):
@@ -221,6 +225,12 @@ def main() -> int:
     """Run the three benchmarks and print each figure beside its target; returns 0."""
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--policy", type=Path, default=None)
+    parser.add_argument(
+        "--estimator",
+        type=Path,
+        default=REPO / "policies" / "apc32_allocation",
+        help="the allocation controller's estimator bundle (the policy's bundle where it does not exist)",
+    )
     parser.add_argument("--ticks", type=int, default=2000, help="in-process compute samples")
     parser.add_argument("--lockstep-sim-s", type=float, default=20.0)
     parser.add_argument("--realtime-s", type=float, default=10.0)
@@ -236,12 +246,15 @@ def main() -> int:
         f"{load[2]:.2f} (other processes compete for the CPUs: figures are lower bounds of an idle machine)"
     )
 
-    times = in_process_compute(policy, args.ticks) * 1e3
-    c50, c99 = np.percentile(times, [50, 99])
-    print(
-        f"[bench] 1. controller compute per tick (in-process, {times.size} ticks): p50 {c50:.3f} ms, "
-        f"p99 {c99:.3f} ms, max {times.max():.3f} ms   (target p99 <= {TARGETS['compute_p99_ms']} ms)"
-    )
+    estimator = args.estimator if (args.estimator / "manifest.json").is_file() else policy
+    for kind, bundle in (("policy", policy), ("allocation", estimator)):
+        times = in_process_compute(bundle, args.ticks, kind) * 1e3
+        c50, c99 = np.percentile(times, [50, 99])
+        print(
+            f"[bench] 1. controller compute per tick, controller:={kind} (in-process, {times.size} ticks): p50 "
+            f"{c50:.3f} ms, p99 {c99:.3f} ms, max {times.max():.3f} ms   (target p99 <= "
+            f"{TARGETS['compute_p99_ms']} ms)"
+        )
 
     listener = Listener()
     try:

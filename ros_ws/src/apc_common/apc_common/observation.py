@@ -138,3 +138,13 @@ def build_privileged(disturbance_force_body_n: np.ndarray, thruster_health: np.n
 def split_privileged(p: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Inverse of :func:`build_privileged`: (force_body_n (..., 3), thruster_health (..., 4))."""
     return p[..., :3] * DISTURBANCE_SCALE_N, p[..., 3:]
+
+
+def unscaled_blocks(obs: np.ndarray) -> dict[str, np.ndarray]:
+    """The inverse of :func:`build_observation`'s scaling: each block of observations (..., 57) in its
+    physical unit (joint positions absolute [rad], thrust [N], velocities [m/s], [rad/s]). A model-based
+    controller reads its inputs from the same observation the policy sees."""
+    obs = np.asarray(obs, float)
+    blocks = {name: obs[..., OBS_SLICES[name]] / OBS_SCALES[name] for name, _ in OBS_BLOCKS}
+    blocks["joint_pos"] = blocks["joint_pos"] + spec.NOMINAL_JOINT_POS_RAD
+    return blocks

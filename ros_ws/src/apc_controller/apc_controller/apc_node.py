@@ -73,12 +73,30 @@ def default_policy_path() -> str:
     return str(repo_root() / "policies" / "apc32")
 
 
+def default_estimator_path() -> str:
+    """``<repo>/policies/apc32_allocation``: the student and predictor trained under the allocation controller."""
+    return str(repo_root() / "policies" / "apc32_allocation")
+
+
 #: Every apc_node parameter (docs/ros_interface.md lists them with these defaults).
 PARAMETERS: tuple[Parameter, ...] = (
     Parameter(
         "policy_path",
         default_policy_path(),
         "policy bundle directory (manifest.json + weights.safetensors)",
+        read_only=True,
+    ),
+    Parameter(
+        "controller",
+        "policy",
+        "'policy': policy_path's policy acts; 'allocation': the model-based velocity loop + thrust allocation "
+        "acts, fed by estimator_path's student and predictor",
+        read_only=True,
+    ),
+    Parameter(
+        "estimator_path",
+        default_estimator_path(),
+        "controller 'allocation': the APC bundle whose student and predictor estimate disturbance and health",
         read_only=True,
     ),
     Parameter(
@@ -130,6 +148,9 @@ class ApcNode(Node):
         self.trigger = g("trigger").value
         if self.trigger not in ("joint_states", "timer"):
             raise ValueError(f"parameter trigger must be 'joint_states' or 'timer', got {self.trigger!r}")
+        self.controller_kind = g("controller").value
+        if self.controller_kind not in ("policy", "allocation"):
+            raise ValueError(f"parameter controller must be 'policy' or 'allocation', got {self.controller_kind!r}")
         if g("estimate_frame").value not in (spec.ODOM_FRAME, spec.BASE_FRAME):
             raise ValueError(
                 f"parameter estimate_frame must be 'odom' or 'base_link', got {g('estimate_frame').value!r}"
@@ -141,9 +162,14 @@ class ApcNode(Node):
         from apc_controller.learning.bundle import PolicyBundle  # raises BundleError for bad bundles
 
         torch.set_num_threads(max(1, int(g("torch_threads").value)))
-        self.policy_path = g("policy_path").value
+        self.policy_path = g("policy_path" if self.controller_kind == "policy" else "estimator_path").value
         self.bundle = PolicyBundle(Path(self.policy_path))
-        self.controller = ControllerStep(self.bundle, 1)
+        policy = self.bundle
+        if self.controller_kind == "allocation":
+            from apc_controller.allocation.controller import AllocationPolicy
+
+            policy = AllocationPolicy(estimator=self.bundle)  # ValueError for a bundle without a predictor
+        self.controller = ControllerStep(policy, 1)
         self.has_estimate = self.bundle.predictor is not None
 
         # State.
@@ -196,7 +222,8 @@ class ApcNode(Node):
         self.create_timer(1.0, self._publish_diagnostics, clock=Clock(clock_type=ClockType.STEADY_TIME))
 
         self.get_logger().info(
-            f"apc_node started: policy {self.policy_path} (kind {self.bundle.kind}, latent "
+            f"apc_node started: controller {self.controller_kind}, policy {self.policy_path} (kind "
+            f"{self.bundle.kind}, latent "
             f"{self.bundle.latent_dim}, estimate {'on' if self.has_estimate else 'off'}), trigger={self.trigger}, "
             f"use_sim_time={g('use_sim_time').value}"
         )
@@ -476,6 +503,7 @@ class ApcNode(Node):
         values = {
             "policy_path": self.policy_path,
             "policy_kind": str(self.bundle.kind),
+            "controller": self.controller_kind,
             "steps_in_window": str(window["steps"]),
             "compute_p50_ms": pct(compute, 50),
             "compute_p99_ms": pct(compute, 99),

@@ -28,10 +28,14 @@ from apc_sim.env_config import EnvConfig
 
 
 def _difference_ci95(a: np.ndarray, b: np.ndarray) -> tuple[float, float]:
-    """Mean of a - b and its 95 % half-width (Welch)."""
+    """Mean of a - b and its 95 % half-width (Welch: Student's t with the Welch-Satterthwaite degrees of
+    freedom)."""
     diff = float(np.mean(a) - np.mean(b))
-    half = 1.96 * float(np.sqrt(np.var(a, ddof=1) / len(a) + np.var(b, ddof=1) / len(b)))
-    return diff, half
+    va, vb = np.var(a, ddof=1) / len(a), np.var(b, ddof=1) / len(b)
+    if va + vb == 0:
+        return diff, 0.0
+    dof = (va + vb) ** 2 / (va**2 / (len(a) - 1) + vb**2 / (len(b) - 1))
+    return diff, metrics.t_quantile(0.975, dof) * float(np.sqrt(va + vb))
 
 
 class TeacherPolicy:
@@ -197,14 +201,16 @@ THRUST_BANDS_N = ((0.0, 20.0), (20.0, 35.0), (35.0, None))  # None: no upper bou
 def evaluate_faults(
     bundle: PolicyBundle, episodes: int = 50, seed: int = 100, disturbance_n: float = 50.0, nthread: int | None = None
 ) -> dict:
-    """One thruster fails per episode at a random time in [5, 15] s; detection within 1 s."""
-    if bundle.predictor is None:
-        return {}
+    """One thruster fails per episode at a random time in [5, 15] s: the tracking with the fault, and for a
+    policy with a predictor the detection within 1 s."""
     rng = np.random.default_rng(seed)
     schedule = [(int(rng.integers(250, 750)), int(rng.integers(0, spec.NUM_THRUSTERS))) for _ in range(episodes)]
     cfg = dataclasses.replace(EnvConfig(), disturbance_max_n=disturbance_n, fault_probability=0.0)
     rec = rollout(bundle, cfg, episodes, seed, nthread, fault_schedule=schedule)
     alive = rec["alive"].astype(bool)
+    tracking_with_fault = metrics.mean_ci95((metrics.normalised_tracking(rec["r_vel"], rec["r_ang"]) * alive).mean(0))
+    if bundle.predictor is None:
+        return {"tracking_with_fault": tracking_with_fault}
     runs = []
     for e in range(episodes):
         keep = alive[:, e]
@@ -228,9 +234,7 @@ def evaluate_faults(
         summary["by_failed_thruster_thrust"].append(
             {"thrust_n": [low, high], "failures": int(failures[band].sum()), "identified": int(identified[band].sum())}
         )
-    summary["tracking_with_fault"] = metrics.mean_ci95(
-        (metrics.normalised_tracking(rec["r_vel"], rec["r_ang"]) * alive).mean(0)
-    )
+    summary["tracking_with_fault"] = tracking_with_fault
     return summary
 
 
@@ -270,6 +274,7 @@ def evaluate_command_response(
     settle_s: float = 5.0,
     push_world_n: tuple[float, float, float] | None = None,
     nthread: int | None = None,
+    push_body: tuple[int, float] | None = None,
 ) -> list[dict]:
     """The steady response to held commands: what the aggregate tracking score hides (a dead zone, a
     drift when told to hold still, an axis ignored). Each row of ``commands`` (vx, vy, vz, yaw rate;
@@ -279,7 +284,9 @@ def evaluate_command_response(
     from the command, and the mean speed of the linear error [m/s] with its 95 % CI half-width over
     episodes. Terminated episodes are left out of the means (``terminated`` counts them).
     ``push_world_n``: a world-frame force [N] held at the trunk centre from the reset (a steady current:
-    does the policy hold its velocity against it?); None = no force."""
+    does the policy hold its velocity against it?); None = no force. ``push_body`` (axis, sign): instead,
+    SCENARIO_PUSH_N held from the reset along each robot's initial horizontal body x / y (axis 0 / 1)
+    or world z (2), as :data:`PUSH_DIRECTIONS`."""
     commands = np.atleast_2d(np.asarray(commands, dtype=float))
     if commands.shape[1] != 4 or not np.all(np.isfinite(commands)):
         raise ValueError(f"commands must be finite rows of (vx, vy, vz, yaw rate), got shape {commands.shape}")
@@ -297,6 +304,8 @@ def evaluate_command_response(
     env.set_commands(held)
     if push_world_n is not None:
         env.set_disturbance(np.tile(np.asarray(push_world_n, float), (count, 1)))
+    if push_body is not None:
+        env.set_disturbance(_push_force_world_n(env, *push_body))
     obs, alive = env.obs, np.ones(count, dtype=bool)
     response, samples = np.zeros((count, 4)), 0
     try:
@@ -332,6 +341,27 @@ def evaluate_command_response(
     return rows
 
 
+def evaluate_body_push(policy, axis: int, sign: float, episodes: int = 8, seed: int = 3000) -> dict:
+    """Told to hold still against SCENARIO_PUSH_N held along body x / y (axis 0 / 1, made horizontal)
+    or world z (2): the drift, the speed of the mean body velocity over 5-10 s [m/s] (mean and 95 %
+    half-width over ``episodes``), and the terminated episodes."""
+    row = evaluate_command_response(policy, np.zeros((1, 4)), episodes=episodes, seed=seed, push_body=(axis, sign))[0]
+    return {
+        "drift_mps": row["linear_error_mps"],
+        "drift_ci95_mps": row["linear_error_ci95_mps"],
+        "response": row["response"],
+        "terminated": row["terminated"],
+        "episodes": episodes,
+    }
+
+
+def evaluate_push_rejection(policy, episodes: int = 8, seed: int = 3000) -> dict:
+    """:func:`evaluate_body_push` along every direction of :data:`PUSH_DIRECTIONS` (named as there)."""
+    return {
+        name: evaluate_body_push(policy, axis, sign, episodes, seed) for name, (axis, sign) in PUSH_DIRECTIONS.items()
+    }
+
+
 def evaluate_scenarios(bundle: PolicyBundle, episodes: int = 32, seed: int = 2000, nthread: int | None = None) -> dict:
     """The scripted ROS behaviour tests (tests/ros/test_behaviour.py) replayed over many seeded
     episodes in the batched env (noise and thruster lag on, no random disturbances or faults), so a
@@ -365,7 +395,7 @@ def evaluate_scenarios(bundle: PolicyBundle, episodes: int = 32, seed: int = 200
                     if t == 199:
                         controller.reset()
                     continue
-                out = controller.act(obs)
+                out = _step(controller, obs, env)
                 obs, _, _, _, info = env.step(out.action)
                 if push is not None and 195 <= t < 205:
                     samples.append(np.linalg.norm(out.disturbance_force_body_n - env.disturbance_force_body_n, axis=1))

@@ -93,6 +93,13 @@ def compute_metrics(run: dict) -> dict:
         "tracking": float(metrics.normalised_tracking(r_vel, r_ang).mean()),
         "velocity_rmse_steady_mps": metrics.velocity_rmse(run["lin_vel"], run["commands"][:, :3], steady),
     }
+    # While a push is held (from 2 s after it starts or changes): does the robot hold its course?
+    pushed = (np.linalg.norm(run["force_true_world"], axis=1) > 0) & metrics.steady_state_mask(
+        np.zeros_like(commands), force, spec.POLICY_DT_S, settle_s=2.0
+    )[:, 0]
+    if pushed.any():
+        error = np.abs(run["lin_vel"][pushed] - run["commands"][pushed, :3]).mean(axis=0)
+        result["pushed_velocity_error_mps"] = dict(zip(("vx", "vy", "vz"), error.tolist()))
     if run["has_estimate"]:
         settled = metrics.steady_state_mask(np.zeros_like(commands), force, spec.POLICY_DT_S)[:, 0]
         result["disturbance_mae_settled_n"] = metrics.disturbance_mae(
@@ -158,6 +165,13 @@ def write_report(bag: Path, out_dir: Path, title: str = "APC mission", start_tim
         f"| normalised tracking (r_vel + r_ang) / 4 | {result['tracking']:.3f} |",
         f"| steady-state velocity RMSE [m/s] | {result['velocity_rmse_steady_mps']:.3f} |",
     ]
+    if "pushed_velocity_error_mps" in result:
+        error = result["pushed_velocity_error_mps"]
+        lines.append(
+            "| mean body-velocity error while a push is held (2 s after it starts) [m/s] | "
+            + ", ".join(f"{axis} {value:.3f}" for axis, value in error.items())
+            + " |"
+        )
     if "disturbance_mae_settled_n" in result:
         faults = result["fault_detection"]
         lines += [

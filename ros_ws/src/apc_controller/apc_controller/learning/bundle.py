@@ -23,6 +23,7 @@ from tensordict import TensorDict
 
 from apc_common import robot_spec as spec
 from apc_common.observation import HISTORY_LENGTH, OBS_BLOCKS, OBS_DIM, PRIVILEGED_DIM, split_privileged
+from apc_controller.fault_latch import FaultLatch
 from apc_controller.learning.history import ObservationHistory
 from apc_controller.learning.models import APCActor, Predictor, StudentEncoder
 
@@ -351,11 +352,13 @@ class BundleController:
     def __init__(self, bundle: PolicyBundle, num_envs: int = 1) -> None:
         self.bundle = bundle
         self.history = ObservationHistory(num_envs)
+        self.fault_latch = FaultLatch(num_envs, spec.NUM_THRUSTERS)
         self._privileged_placeholder = torch.zeros(num_envs, PRIVILEGED_DIM)
 
     def reset(self, env_mask: np.ndarray | None = None) -> None:
-        """Forget the history (all envs, or those in ``env_mask`` at their next step)."""
+        """Forget the history and the latched failures (all envs, or those in ``env_mask`` at their next step)."""
         self.history.reset(None if env_mask is None else torch.from_numpy(np.asarray(env_mask, bool)))
+        self.fault_latch.reset(env_mask)
 
     @torch.no_grad()
     def step(self, obs: np.ndarray) -> PolicyOutput:
@@ -372,7 +375,7 @@ class BundleController:
             latent = z.numpy().copy()
             if self.bundle.predictor is not None:
                 force_t, health_t = split_privileged(self.bundle.predictor(z).numpy())
-                force, health = force_t, np.clip(health_t, 0.0, 1.0)
+                force, health = force_t, self.fault_latch(np.clip(health_t, 0.0, 1.0))
         actions = actor(td).numpy().astype(np.float64)
         actor.latent_override = None
         return PolicyOutput(actions, latent, force, health)

@@ -32,6 +32,12 @@ class Stage1Config:
     final_phase_from_iteration: int | None = 3000
     final_phase_env_overrides: dict = field(default_factory=lambda: {"zero_command_probability": 0.2})
     runner: dict = field(default_factory=dict)
+    # The prior (learning/imitation.py): this many DAgger iterations on the oracle allocation controller
+    # before PPO (0 = PPO from scratch, the shipped recipe), then this many PPO iterations that train the
+    # critic alone (the imitated actor frozen), so that the first policy updates use a fitted value
+    # function. docs/findings.md has what it gave.
+    imitation_iterations: int = 0
+    critic_warmup_iterations: int = 0
 
 
 @dataclass
@@ -64,6 +70,11 @@ class Stage2Config:
     # features to z' (student_channels=[32, 32], student_head_hidden_dims=[]). The default is wider
     # (64, 64) with one hidden ELU layer of 128 in the head: it estimates the force and finds failures
     # markedly better for about 20 % more stage-2 time.
+    # Who acts while the student learns: "policy" (the stage-1 policy on the student's latent, the
+    # paper's) or "allocation" (the allocation controller on the predictor's estimates from the student's
+    # latent): a student only estimates well on histories of the controller it was trained under, so the
+    # allocation controller gets its own (policies/apc32_allocation).
+    acting_controller: str = "policy"
     student_channels: list = field(default_factory=lambda: [64, 64])
     student_head_hidden_dims: list = field(default_factory=lambda: [128])
     # More faults while the student learns to see them (evaluation keeps the paper's 1 %), with onsets

@@ -28,9 +28,12 @@ from torch.utils.tensorboard import SummaryWriter
 from tqdm import tqdm
 
 from apc_common import robot_spec as spec
+from apc_common.observation import split_privileged
+from apc_controller.allocation.controller import AllocationPolicy
 from apc_controller.learning.bundle import PolicyBundle, dummy_observations
 from apc_controller.learning.config import Stage2Config, TrainConfig, make_env_config
 from apc_controller.learning.history import ObservationHistory
+from apc_controller.learning.imitation import ImitationConfig, imitate_allocation
 from apc_controller.learning.losses import predictor_loss, student_loss
 from apc_controller.learning.models import APCActor, Predictor, StudentEncoder
 from apc_controller.learning.replay import BatchRing
@@ -195,6 +198,9 @@ def train_stage1(
         progress = _read_progress(progress_file)
     steps_per_iteration = runner_cfg["num_steps_per_env"] * cfg.stage1.num_envs
     budget_s = cfg.stage1.wall_time_min * 60.0
+    if cfg.stage1.imitation_iterations and progress["iterations"] == 0 and "imitation" not in progress:
+        progress["imitation"] = _imitation_prior(cfg, runner, phase_configs[0], stage_dir, nthread, quiet)
+        progress_file.write_text(json.dumps(progress, indent=1))
     bar = tqdm(
         total=cfg.stage1.max_iterations,
         initial=progress["iterations"],
@@ -211,8 +217,11 @@ def train_stage1(
                     env.set_task_config(phase_configs[1])
             elif final_from is not None:  # a chunk ends at the phase boundary
                 chunk = min(chunk, final_from - progress["iterations"])
+            warmup = progress["iterations"] < cfg.stage1.critic_warmup_iterations
+            if warmup:
+                chunk = min(chunk, cfg.stage1.critic_warmup_iterations - progress["iterations"])
             start = time.monotonic()
-            with contextlib.redirect_stdout(log_file):
+            with contextlib.redirect_stdout(log_file), _actor_frozen(runner, warmup):
                 runner.learn(chunk)
             runner.current_learning_iteration += 1
             progress["iterations"] += chunk
@@ -235,6 +244,48 @@ def train_stage1(
     return StageResult(
         checkpoint, progress["iterations"], progress["env_steps"], progress["wall_time_s"], progress.get("last_log", {})
     )
+
+
+@contextlib.contextmanager
+def _actor_frozen(runner: APCRunner, frozen: bool):
+    """PPO updates the critic alone while ``frozen``; afterwards the learning rate is reset to its
+    configured start (the adaptive schedule raises it while the policy does not move)."""
+    actor = runner.alg.actor
+    if frozen:
+        for parameter in actor.parameters():
+            parameter.requires_grad_(False)
+    try:
+        yield
+    finally:
+        if frozen:
+            for parameter in actor.parameters():
+                parameter.requires_grad_(True)
+            runner.alg.learning_rate = runner.cfg["algorithm"]["learning_rate"]
+            for group in runner.alg.optimizer.param_groups:
+                group["lr"] = runner.alg.learning_rate
+
+
+def _imitation_prior(cfg: TrainConfig, runner: APCRunner, env_cfg, stage_dir: Path, nthread, quiet: bool) -> dict:
+    """DAgger on the allocation controller into the runner's actor; writes ``imitation.pt`` (the imitated
+    actor, loadable as a teacher checkpoint) and returns the iterations, wall time and last figures."""
+    imitation = ImitationConfig(iterations=cfg.stage1.imitation_iterations, num_envs=cfg.stage1.num_envs)
+    bar = tqdm(total=imitation.iterations, desc=f"{cfg.name} prior", disable=quiet, unit="it")
+    writer = SummaryWriter(str(stage_dir / "imitation"))
+
+    def log(iteration: int, figures: dict) -> None:
+        for key, value in figures.items():
+            writer.add_scalar(key, value, iteration)
+        bar.update(1)
+        bar.set_postfix(loss=f"{figures['imitation/loss']:.4f}")
+
+    start = time.monotonic()
+    try:
+        figures = imitate_allocation(runner.alg.actor, env_cfg, imitation, cfg.seed + 100, nthread, log)
+    finally:
+        bar.close()
+        writer.close()
+    torch.save({"actor_state_dict": runner.alg.actor.state_dict()}, stage_dir / "imitation.pt")
+    return {"iterations": imitation.iterations, "wall_time_s": time.monotonic() - start, "last": figures}
 
 
 def load_frozen_actor(cfg: TrainConfig, source: Path) -> APCActor:
@@ -299,6 +350,11 @@ class StudentTrainer:
         self.predictor_optimizer = torch.optim.Adam(self.predictor.parameters(), lr=cfg.learning_rate)
         self.history = ObservationHistory(num_envs)
         self.replay = BatchRing(cfg.replay_iterations)  # DAgger-style aggregation (1 = fresh batch only)
+        if cfg.acting_controller not in ("policy", "allocation"):
+            raise ValueError(
+                f"stage2.acting_controller must be 'policy' or 'allocation', got {cfg.acting_controller!r}"
+            )
+        self.allocation = AllocationPolicy().controller(num_envs) if cfg.acting_controller == "allocation" else None
 
     def set_iteration(self, iteration: int) -> float:
         """Set both optimisers to :func:`stage2_learning_rate`; returns it."""
@@ -315,7 +371,15 @@ class StudentTrainer:
         for _ in range(steps):
             window = self.history.push(self.actor.normalised_observation(obs), dones)
             self.actor.latent_override = self.student(window)
-            actions = self.actor(obs)  # deterministic mean
+            if self.allocation is None:
+                actions = self.actor(obs)  # deterministic mean
+            else:  # the allocation controller acts on the estimates decoded from the student's latent
+                if dones.any():
+                    self.allocation.reset(dones.numpy())
+                force, health = split_privileged(self.predictor(self.actor.latent_override).numpy())
+                actions = torch.as_tensor(
+                    self.allocation.act(obs["policy"].numpy(), force, np.clip(health, 0.0, 1.0)), dtype=torch.float32
+                )
             histories.append(window.clone())
             privileged.append(obs["privileged"].clone())
             latents.append(self.actor.latent(obs))

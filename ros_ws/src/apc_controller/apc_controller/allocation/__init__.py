@@ -1,0 +1,1 @@
+"""Model-based control: a body-velocity loop and thrust allocation over the legs and thrusters."""
