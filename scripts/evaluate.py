@@ -233,6 +233,9 @@ def main() -> int:
     else:
         results = {name: evaluate_bundle(args, name) for name in names}
         for name in args.controllers:
+            if name != "allocation_oracle" and not (args.root / args.estimator / MANIFEST_FILE).is_file():
+                print(f"[evaluate] {name}: skipped (no estimator bundle {args.root / args.estimator})", flush=True)
+                continue
             results[name] = evaluate_controller(args, name)
     try:
         lines = report(results, args)

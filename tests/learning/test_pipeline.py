@@ -414,6 +414,18 @@ def test_evaluate_script_writes_results_manifest_metrics_and_the_hold_still_tabl
     row = "| apc32 | " + " | ".join(f"{v:+.3f}" for v in held["response"])
     assert "Told to hold still" in report and row in report
     assert f"{held['linear_error_mps']:.3f} ± {held['linear_error_ci95_mps']:.3f} |" in report
+    # the model-based controllers are rows too: the oracle always, the estimated one only with its
+    # estimator bundle in the root (skipped here, said so)
+    assert "| allocation_oracle | 0 |" in report and "| allocation |" not in report
+    assert "allocation: skipped" in result.stdout
+    assert "held 50 N push from the reset" in report and set(stored["push_rejection"]) == {
+        "push",
+        "push_-y",
+        "push_+x",
+        "push_-x",
+        "push_+z",
+        "push_-z",
+    }
 
 
 def test_evaluate_report_only_rebuilds_the_tables_from_stored_results(tmp_path):
