@@ -115,9 +115,9 @@ class ThrustAllocator:
         pose[:, HIP], pose[:, THIGH] = x[:, :4], x[:, 4:8]
         return pose
 
-    def model_wrench(self, joint_pos_rad: np.ndarray, thrusts_n: np.ndarray, health: np.ndarray, up_body: np.ndarray):
-        """(N, 6) the wrench the model predicts for a pose, commanded thrusts and thruster health."""
-        frames = geometry.leg_frames(joint_pos_rad)
+    @staticmethod
+    def model_wrench(frames: geometry.LegFrames, thrusts_n: np.ndarray, health: np.ndarray, up_body: np.ndarray):
+        """(N, 6) the wrench the model predicts for a pose's frames, commanded thrusts and thruster health."""
         produced = np.asarray(thrusts_n) * np.asarray(health)
         return np.einsum("nij,nj->ni", geometry.thrust_wrench_matrix(frames), produced) + geometry.hydrostatic_wrench(
             frames, up_body
@@ -158,10 +158,11 @@ class ThrustAllocator:
             x = np.clip(x - np.linalg.solve(hessian, gradient[..., None])[..., 0], lower, upper)
         self.x = x
         pose = self._pose(x)
+        frames = geometry.leg_frames(pose)  # once per call, for the load compensation and the reported wrench
         targets = pose
         if cfg.joint_load_compensation:
-            loads = geometry.joint_load_torques(geometry.leg_frames(pose), x[:, 8:] * health, up_body)
+            loads = geometry.joint_load_torques(frames, x[:, 8:] * health, up_body)
             deflection = cfg.joint_load_compensation * loads / spec.JOINT_KP_NM_PER_RAD
             targets = np.clip(pose - deflection, spec.JOINT_LOWER_RAD, spec.JOINT_UPPER_RAD)
         self._commanded = np.concatenate([targets, x[:, 8:]], -1)
-        return Allocation(targets, pose, x[:, 8:].copy(), self.model_wrench(pose, x[:, 8:], health, up_body))
+        return Allocation(targets, pose, x[:, 8:].copy(), self.model_wrench(frames, x[:, 8:], health, up_body))
