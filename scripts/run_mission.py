@@ -2,13 +2,15 @@
 """The main job: simulator + APC controller over ROS 2 in lockstep, recorded to MCAP, then a report.
 
   python scripts/run_mission.py [--policy policies/apc32] [--mission scripts/missions/default.json]
+                                [--namespace /robot1]
 
 Starts ``sim_node`` (lockstep, sim time), ``apc_node`` (the shipped policy) and ``recorder_node`` with
 ``ros2 run``; once the recorder receives every topic of the report and apc_node follows this process's
 /cmd_vel, resets the simulator and the controller and drives the mission from that reset (cmd_vel and
 the simulator's services at scheduled sim times); then stops everything and writes
 runs/mission/<time>/ {bag/, report.md, metrics.json, plot.png}, the report covering the mission from
-the reset on.
+the reset on. With ``--namespace`` every node (and this driver) runs in that ROS namespace: the
+stack's topics and services move under it (apc_common.names), ``/clock`` and ``/diagnostics`` stay.
 """
 
 from __future__ import annotations
@@ -29,6 +31,7 @@ from rclpy.node import Node
 from rclpy.parameter import Parameter
 from std_srvs.srv import Trigger
 
+from apc_common import names
 from apc_common.node_runtime import STREAM_QOS
 from apc_controller.evaluation.report import write_report
 from apc_controller.service_calls import call_with_resend
@@ -37,9 +40,9 @@ from apc_msgs.srv import InjectFault, SetDisturbance
 REPO = Path(__file__).resolve().parents[1]
 
 
-def start(package: str, executable: str, params: dict, log: Path) -> subprocess.Popen:
-    """``ros2 run`` an executable with ROS parameters as its own process group, output to ``log``."""
-    args = ["ros2", "run", package, executable, "--ros-args"]
+def start(package: str, executable: str, params: dict, log: Path, namespace: str = "/") -> subprocess.Popen:
+    """``ros2 run`` an executable with ROS parameters in ``namespace`` as its own process group, output to ``log``."""
+    args = ["ros2", "run", package, executable, "--ros-args", "-r", f"__ns:={namespace}"]
     for name, value in params.items():
         args += ["-p", f"{name}:={value}"]
     return subprocess.Popen(args, stdout=open(log, "w"), stderr=subprocess.STDOUT, start_new_session=True)
@@ -73,21 +76,25 @@ class MissionDriver(Node):
     """Publishes the mission's cmd_vel and calls the simulator's services at their sim times, counted
     from :meth:`begin` (a zero command before it)."""
 
-    def __init__(self, mission: dict) -> None:
-        super().__init__("mission_driver", parameter_overrides=[Parameter("use_sim_time", value=True)])
+    def __init__(self, mission: dict, namespace: str = "/") -> None:
+        super().__init__(
+            "mission_driver", namespace=namespace, parameter_overrides=[Parameter("use_sim_time", value=True)]
+        )
         self.mission = mission
-        self.cmd_pub = self.create_publisher(Twist, "/cmd_vel", STREAM_QOS)
-        self.disturbance = self.create_client(SetDisturbance, "/sim/set_disturbance")
-        self.fault = self.create_client(InjectFault, "/sim/inject_fault")
-        self.sim_reset = self.create_client(Trigger, "/sim/reset")
-        self.controller_reset = self.create_client(Trigger, "/apc_node/reset")
+        self.cmd_pub = self.create_publisher(Twist, names.CMD_VEL, STREAM_QOS)
+        self.disturbance = self.create_client(SetDisturbance, names.SIM_SET_DISTURBANCE)
+        self.fault = self.create_client(InjectFault, names.SIM_INJECT_FAULT)
+        self.sim_reset = self.create_client(Trigger, names.SIM_RESET)
+        self.controller_reset = self.create_client(Trigger, names.APC_RESET)
+        # The status of this namespace's apc_node (both stacks of a graph publish on /diagnostics).
+        self.controller_status = names.diagnostic_name(names.qualify("apc_node", namespace), names.CONTROL_COMPONENT)
         self.pending = sorted(
             [(t, "disturbance", f) for t, f in mission.get("disturbances", [])]
             + [(t, "fault", (i, h)) for t, i, h in mission.get("faults", [])]
         )
         self.commands = sorted(mission["commands"])
         self.diagnostics: dict[str, str] = {}
-        self.create_subscription(DiagnosticArray, "/diagnostics", self._on_diagnostics, 10)
+        self.create_subscription(DiagnosticArray, names.DIAGNOSTICS, self._on_diagnostics, 10)
         self.create_timer(0.05, self.tick)  # sim-time timer
         self.sim_time_s = 0.0
         self.start_time_s: float | None = None  # sim time of the reset the mission counts from
@@ -99,7 +106,7 @@ class MissionDriver(Node):
 
     def _on_diagnostics(self, msg: DiagnosticArray) -> None:
         for status in msg.status:
-            if status.name.startswith("apc_node"):
+            if status.name == self.controller_status:
                 self.diagnostics = {kv.key: kv.value for kv in status.values}
 
     def call(self, client, request, what: str, timeout_s: float = 30.0, resend_s: float = 5.0):
@@ -122,10 +129,10 @@ class MissionDriver(Node):
 
     def begin(self) -> None:
         """Reset the simulator and then the controller; the mission clock starts at the reset."""
-        self.call(self.sim_reset, Trigger.Request(), "/sim/reset")
+        self.call(self.sim_reset, Trigger.Request(), self.resolve_service_name(names.SIM_RESET))
         self.sim_time_s = self.get_clock().now().nanoseconds * 1e-9
         self.start_time_s = self.sim_time_s
-        self.call(self.controller_reset, Trigger.Request(), "/apc_node/reset")
+        self.call(self.controller_reset, Trigger.Request(), self.resolve_service_name(names.APC_RESET))
         self.get_logger().info(f"mission starts at sim time {self.start_time_s:.2f} s")
 
     def tick(self) -> None:
@@ -149,13 +156,13 @@ class MissionDriver(Node):
 
 # Recording has begun once the recorder logged a first message on each of these (run_mission waits
 # for them before it resets the stack, so the bag holds the whole mission even when discovery is slow).
-REPORT_TOPICS = ("/odom", "/cmd_vel", "/sim/ground_truth", "/apc/actuator_cmd", "/apc/disturbance_estimate")
+REPORT_TOPICS = (names.ODOM, names.CMD_VEL, names.GROUND_TRUTH, names.ACTUATOR_CMD, names.DISTURBANCE_ESTIMATE)
 
 
-def recorder_has_all(log: Path) -> bool:
-    """Whether recorder_node's log shows a first message on every topic of the report."""
+def recorder_has_all(log: Path, namespace: str = "/") -> bool:
+    """Whether recorder_node's log shows a first message on every topic of the report (in ``namespace``)."""
     text = log.read_text(errors="replace")
-    return all(f"first message on {topic}" in text for topic in REPORT_TOPICS)
+    return all(f"first message on {names.qualify(topic, namespace)}\n" in text for topic in REPORT_TOPICS)
 
 
 def spin_until(driver: MissionDriver, condition, what: str, procs: dict, timeout_s: float = 60.0) -> None:
@@ -184,18 +191,30 @@ def main() -> int:
     parser.add_argument("--mission", type=Path, default=REPO / "scripts" / "missions" / "default.json")
     parser.add_argument("--out", type=Path, default=None)
     parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument(
+        "--namespace",
+        default="/",
+        help="ROS namespace of the whole stack (e.g. /robot1): its topics and services move under it",
+    )
     args = parser.parse_args()
+    namespace = names.normalize_namespace(args.namespace)
     mission = json.loads(args.mission.read_text())
     out = args.out or REPO / "runs" / "mission" / time.strftime("%Y%m%d-%H%M%S")
     out.mkdir(parents=True, exist_ok=True)
     bag = out / "bag"
     print(f"[mission] {mission.get('description', args.mission.name)}")
     print(f"[mission] policy {args.policy}, {mission['duration_s']} s of sim time, output {out}")
+    if namespace != "/":
+        print(f"[mission] namespace {namespace}")
 
     procs = {}
     try:
         procs["recorder"] = start(
-            "apc_controller", "recorder_node", {"output": str(bag), "use_sim_time": "true"}, out / "recorder.log"
+            "apc_controller",
+            "recorder_node",
+            {"output": str(bag), "use_sim_time": "true"},
+            out / "recorder.log",
+            namespace,
         )
         procs["apc"] = start(
             "apc_controller",
@@ -207,23 +226,26 @@ def main() -> int:
                 "use_sim_time": "true",
             },
             out / "apc_node.log",
+            namespace,
         )
         wait_for_line(out / "recorder.log", "recorder_node started", procs["recorder"])
         wait_for_line(out / "apc_node.log", "apc_node started", procs["apc"])
         rclpy.init()
-        driver = MissionDriver(mission)
-        procs["sim"] = start("apc_sim", "sim_node", {"mode": "lockstep", "seed": args.seed}, out / "sim_node.log")
+        driver = MissionDriver(mission, namespace)
+        procs["sim"] = start(
+            "apc_sim", "sim_node", {"mode": "lockstep", "seed": args.seed}, out / "sim_node.log", namespace
+        )
         wait_for_line(out / "sim_node.log", "sim_node started", procs["sim"])
         spin_until(
             driver,
-            lambda: recorder_has_all(out / "recorder.log"),
-            f"the recorder to receive {', '.join(REPORT_TOPICS)}",
+            lambda: recorder_has_all(out / "recorder.log", namespace),
+            f"the recorder to receive {', '.join(names.qualify(t, namespace) for t in REPORT_TOPICS)}",
             procs,
         )
         spin_until(
             driver,
             lambda: driver.diagnostics.get("cmd_vel_timed_out") == "false",
-            "apc_node to follow the mission's /cmd_vel (its /diagnostics)",
+            f"apc_node to follow the mission's {names.qualify(names.CMD_VEL, namespace)} (its /diagnostics)",
             procs,
         )
         driver.begin()
@@ -251,7 +273,12 @@ def main() -> int:
         args.policy.name if args.controller == "policy" else f"the allocation controller ({args.estimator.name})"
     )
     result = write_report(
-        bag, out, title=f"APC mission: {args.mission.stem} with {controlled_by}", start_time_s=start_time_s
+        bag,
+        out,
+        title=f"APC mission: {args.mission.stem} with {controlled_by}"
+        + (f" in {namespace}" if namespace != "/" else ""),
+        start_time_s=start_time_s,
+        namespace=namespace,
     )
     print((out / "report.md").read_text())
     print(f"[mission] report: {out / 'report.md'}  plot: {out / 'plot.png'}  bag: {bag}")

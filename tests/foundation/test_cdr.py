@@ -40,12 +40,37 @@ def test_velocity_command_from_cdr_matches_rclpy():
     np.testing.assert_array_equal(conv.velocity_command_from_cdr(serialize_message(msg)), [0.5, -0.25, math.inf, 0.3])
 
 
+@pytest.mark.parametrize("frame_id", ["", "b", "base_link", "a_frame_of_8"])
+def test_velocity_command_stamped_from_cdr_matches_rclpy(frame_id):
+    from geometry_msgs.msg import TwistStamped
+    from rclpy.serialization import serialize_message
+
+    msg = TwistStamped()
+    msg.header.frame_id = frame_id
+    msg.header.stamp.sec, msg.header.stamp.nanosec = 77, 123
+    msg.twist.linear.x, msg.twist.linear.y, msg.twist.linear.z = -0.5, 0.25, math.nan
+    msg.twist.angular.x, msg.twist.angular.y, msg.twist.angular.z = 9.0, 8.0, -0.3
+    values = conv.velocity_command_stamped_from_cdr(serialize_message(msg))
+    np.testing.assert_array_equal(values, [-0.5, 0.25, math.nan, -0.3])
+
+
+def test_a_twist_is_not_read_as_a_stamped_twist():
+    """A plain Twist's 52 bytes are too short for a TwistStamped (header + 6 doubles)."""
+    from geometry_msgs.msg import Twist
+    from rclpy.serialization import serialize_message
+
+    with pytest.raises(ValueError, match="truncated"):
+        conv.velocity_command_stamped_from_cdr(serialize_message(Twist()))
+
+
 @pytest.mark.parametrize("data", [b"", b"\x00", b"\x07\x01\x00\x00" + bytes(60), b"\x00\x01\x00\x00" + bytes(8)])
 def test_bytes_that_are_no_command_are_refused(data):
     with pytest.raises(ValueError):
         conv.actuator_command_from_cdr(data)
     with pytest.raises(ValueError):
         conv.velocity_command_from_cdr(data)
+    with pytest.raises(ValueError):
+        conv.velocity_command_stamped_from_cdr(data)
 
 
 def test_a_length_field_beyond_the_message_is_refused():

@@ -1,7 +1,10 @@
-"""A test-side ROS 2 participant: records the stack's topics, publishes /cmd_vel, calls services.
+"""A test-side ROS 2 participant: records the stack's topics, publishes cmd_vel, calls services.
 
 It runs in its own rclpy Context with its executor spinning in a background thread, so tests can
-poll what it recorded with ``conftest.wait_for``.
+poll what it recorded with ``conftest.wait_for``. Topics and services are named as the stack names
+them (apc_common.names): ``"odom"``, or ``"/odom"`` as it resolves without a namespace, both mean
+the stack's odometry in the probe's ``namespace`` (``Probe(namespace="/robot1")`` records
+``/robot1/odom``); ``/clock`` and ``/diagnostics`` are global unless ``remap`` says otherwise.
 """
 
 from __future__ import annotations
@@ -22,6 +25,7 @@ from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import Imu, JointState
 from std_srvs.srv import Trigger
 
+from apc_common import names
 from apc_common import robot_spec as spec
 from apc_common import ros_conversions as conv
 from apc_controller.service_calls import call_with_resend, poll_future
@@ -32,31 +36,38 @@ from apc_msgs.srv import InjectFault, SetDisturbance
 SENSOR = QoSProfile(history=QoSHistoryPolicy.KEEP_LAST, depth=200, reliability=QoSReliabilityPolicy.BEST_EFFORT)
 RELIABLE = QoSProfile(history=QoSHistoryPolicy.KEEP_LAST, depth=200, reliability=QoSReliabilityPolicy.RELIABLE)
 TOPICS = {
-    "/clock": (Clock, RELIABLE),
-    "/joint_states": (JointState, SENSOR),
-    "/imu": (Imu, SENSOR),
-    "/odom": (Odometry, SENSOR),
-    "/thrust_feedback": (ThrustFeedback, SENSOR),
-    "/sim/ground_truth": (SimGroundTruth, RELIABLE),
-    "/apc/actuator_cmd": (ActuatorCommand, RELIABLE),
-    "/apc/disturbance_estimate": (DisturbanceEstimate, RELIABLE),
-    "/diagnostics": (DiagnosticArray, RELIABLE),
+    names.CLOCK: (Clock, RELIABLE),
+    names.JOINT_STATES: (JointState, SENSOR),
+    names.IMU: (Imu, SENSOR),
+    names.ODOM: (Odometry, SENSOR),
+    names.THRUST_FEEDBACK: (ThrustFeedback, SENSOR),
+    names.GROUND_TRUTH: (SimGroundTruth, RELIABLE),
+    names.ACTUATOR_CMD: (ActuatorCommand, RELIABLE),
+    names.DISTURBANCE_ESTIMATE: (DisturbanceEstimate, RELIABLE),
+    names.DIAGNOSTICS: (DiagnosticArray, RELIABLE),
 }
 SERVICES = {
-    "/sim/reset": Trigger,
-    "/sim/inject_fault": InjectFault,
-    "/sim/set_disturbance": SetDisturbance,
-    "/apc_node/reset": Trigger,
+    names.SIM_RESET: Trigger,
+    names.SIM_INJECT_FAULT: InjectFault,
+    names.SIM_SET_DISTURBANCE: SetDisturbance,
+    names.APC_RESET: Trigger,
 }
+
+
+def stack_name(topic: str) -> str:
+    """The stack's name (apc_common.names) of ``topic`` given either way: ``/odom`` or ``odom`` -> ``odom``."""
+    return topic if topic in (names.CLOCK, names.DIAGNOSTICS) else topic.lstrip("/")
+
+
 #: What most tests need.
 DEFAULT_TOPICS = (
-    "/clock",
-    "/odom",
-    "/thrust_feedback",
-    "/sim/ground_truth",
-    "/apc/actuator_cmd",
-    "/apc/disturbance_estimate",
-    "/diagnostics",
+    names.CLOCK,
+    names.ODOM,
+    names.THRUST_FEEDBACK,
+    names.GROUND_TRUTH,
+    names.ACTUATOR_CMD,
+    names.DISTURBANCE_ESTIMATE,
+    names.DIAGNOSTICS,
 )
 
 
@@ -67,17 +78,28 @@ def stamp_s(msg) -> float:
 
 
 class Probe:
-    def __init__(self, name: str = "apc_test_probe", topics=None, maxlen: int = 50000):
+    def __init__(
+        self,
+        name: str = "apc_test_probe",
+        topics=None,
+        maxlen: int = 50000,
+        namespace: str = "/",
+        remap: dict[str, str] | None = None,
+    ):
+        """Record ``topics`` (default DEFAULT_TOPICS) in ``namespace``; ``remap`` maps a stack name to
+        the name used instead (e.g. ``{"/clock": "/robot1/clock"}``)."""
         self.ctx = Context()
         rclpy.init(context=self.ctx)
-        self.node = Node(name, context=self.ctx)
+        self.node = Node(name, namespace=namespace, context=self.ctx)
+        remap = remap or {}
         self._lock = threading.Lock()
         self._msgs: dict[str, deque] = defaultdict(lambda: deque(maxlen=maxlen))
         for topic in topics or DEFAULT_TOPICS:
-            msg_type, qos = TOPICS[topic]
-            self.node.create_subscription(msg_type, topic, self._recorder(topic), qos)
-        self.cmd_vel_pub = self.node.create_publisher(Twist, "/cmd_vel", 10)
-        self.actuator_pub = self.node.create_publisher(ActuatorCommand, "/apc/actuator_cmd", 10)
+            key = stack_name(topic)
+            msg_type, qos = TOPICS[key]
+            self.node.create_subscription(msg_type, remap.get(key, key), self._recorder(key), qos)
+        self.cmd_vel_pub = self.node.create_publisher(Twist, names.CMD_VEL, 10)
+        self.actuator_pub = self.node.create_publisher(ActuatorCommand, names.ACTUATOR_CMD, 10)
         # Clients are made before the executor thread starts (and kept: destroying one while it spins is racy).
         self._clients = {name: self.node.create_client(srv_type, name) for name, srv_type in SERVICES.items()}
         self._cmd = None
@@ -110,30 +132,30 @@ class Probe:
     def messages(self, topic: str) -> list:
         """The messages received on ``topic`` so far (oldest first)."""
         with self._lock:
-            return [m for _, m in self._msgs[topic]]
+            return [m for _, m in self._msgs[stack_name(topic)]]
 
     def timed(self, topic: str) -> list:
         """(monotonic arrival time, message) pairs received on ``topic``."""
         with self._lock:
-            return list(self._msgs[topic])
+            return list(self._msgs[stack_name(topic)])
 
     def count(self, topic: str) -> int:
         with self._lock:
-            return len(self._msgs[topic])
+            return len(self._msgs[stack_name(topic)])
 
     def latest(self, topic: str):
         with self._lock:
-            q = self._msgs[topic]
+            q = self._msgs[stack_name(topic)]
             return q[-1][1] if q else None
 
     def clear(self, topic: str | None = None) -> None:
         with self._lock:
-            for t in [topic] if topic else list(self._msgs):
+            for t in [stack_name(topic)] if topic else list(self._msgs):
                 self._msgs[t].clear()
 
     def sim_time(self) -> float:
         """The latest /clock [s] (-1 before any)."""
-        msg = self.latest("/clock")
+        msg = self.latest(names.CLOCK)
         return stamp_s(msg) if msg is not None else -1.0
 
     def wait_sim_time(self, t_s: float, timeout: float = 120.0) -> float:
@@ -175,7 +197,7 @@ class Probe:
     def call(self, srv_type, name: str, request, timeout: float = 30.0, resend_s: float = 5.0):
         """Call a service, re-sending an unanswered request every ``resend_s`` (Fast DDS's discovery
         race, apc_controller.service_calls); every service called here is idempotent."""
-        client = self._clients[name]
+        client = self._clients[stack_name(name)]
         if not client.wait_for_service(timeout_sec=timeout):
             raise AssertionError(f"service {name} not available after {timeout} s")
         response = call_with_resend(client, request, poll_future, timeout, resend_s)
@@ -208,7 +230,7 @@ class TickAnswerer:
     def _run(self) -> None:
         last = None
         while not self._stop.is_set() and len(self.answered) < self.stop_after:
-            msg = self.probe.latest("/joint_states")
+            msg = self.probe.latest(names.JOINT_STATES)
             if msg is not None and conv.time_to_ns(msg.header.stamp) != last:
                 last = conv.time_to_ns(msg.header.stamp)
                 tick = round(last / conv.NANOSECONDS_PER_TICK)

@@ -69,8 +69,8 @@ def trained_bundle() -> Path:
     return path
 
 
-def ros_args(params: dict) -> list[str]:
-    """``--ros-args -p name:=value ...`` with ROS-style values (true/false, [a, b])."""
+def ros_args(params: dict, namespace: str | None = None, remap: dict[str, str] | None = None) -> list[str]:
+    """``--ros-args [-r __ns:=NS] [-r from:=to ...] -p name:=value ...`` with ROS-style values (true/false, [a, b])."""
 
     def fmt(v):
         if isinstance(v, bool):
@@ -80,6 +80,10 @@ def ros_args(params: dict) -> list[str]:
         return str(v)
 
     args = ["--ros-args"]
+    if namespace:
+        args += ["-r", f"__ns:={namespace}"]
+    for source, target in (remap or {}).items():
+        args += ["-r", f"{source}:={target}"]
     for k, v in params.items():
         args += ["-p", f"{k}:={fmt(v)}"]
     return args
@@ -103,24 +107,26 @@ def pytest_configure(config):
 @pytest.fixture
 def stack(start_node):
     """Start the nodes: ``stack.sim(**params)``, ``stack.apc(policy_path, **params)``,
-    ``stack.recorder(output, **params)`` -> NodeProcess."""
+    ``stack.recorder(output, **params)`` -> NodeProcess; each also takes ``namespace="/robot1"`` and
+    ``remap={"/clock": "/robot1/clock"}`` (ROS remapping rules)."""
 
-    def launch(package, executable, params, ready, timeout):
-        p = start_node(["ros2", "run", package, executable, *ros_args(params)])
+    def launch(package, executable, params, ready, timeout, namespace=None, remap=None):
+        p = start_node(["ros2", "run", package, executable, *ros_args(params, namespace, remap)])
         if ready:
             p.wait_for_line(ready, timeout=timeout)
         return p
 
     class Stack:
-        def sim(self, wait=True, **params):
-            return launch("apc_sim", "sim_node", params, wait and r"sim_node started", 60)
+        def sim(self, wait=True, namespace=None, remap=None, **params):
+            return launch("apc_sim", "sim_node", params, wait and r"sim_node started", 60, namespace, remap)
 
-        def apc(self, policy_path, wait=True, **params):
+        def apc(self, policy_path, wait=True, namespace=None, remap=None, **params):
             params = {"use_sim_time": True, "policy_path": str(policy_path), **params}
-            return launch("apc_controller", "apc_node", params, wait and r"apc_node started", 90)
+            return launch("apc_controller", "apc_node", params, wait and r"apc_node started", 90, namespace, remap)
 
-        def recorder(self, output, wait=True, **params):
+        def recorder(self, output, wait=True, namespace=None, remap=None, **params):
             params = {"use_sim_time": True, "output": str(output), **params}
-            return launch("apc_controller", "recorder_node", params, wait and r"recorder_node started", 60)
+            ready = wait and r"recorder_node started"
+            return launch("apc_controller", "recorder_node", params, ready, 60, namespace, remap)
 
     return Stack()

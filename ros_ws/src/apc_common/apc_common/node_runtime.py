@@ -96,19 +96,24 @@ def declare_parameters(node: Node, table: tuple[Parameter, ...]) -> None:
 class CommandReader:
     """A raw subscription read on demand, outside any executor: :meth:`drain` takes what has arrived.
 
-    It lives on its own node (``<node>_<topic>_reader``, never added to an executor), so its messages
-    raise no executor events: a flood costs only the messages read, at most ``limit`` per drain, and
-    the DDS queue (``qos.depth``) drops the rest before Python sees them.
+    It lives on its own node (``<node>_<topic>_reader`` in the owner's namespace, never added to an
+    executor), so its messages raise no executor events: a flood costs only the messages read, at most
+    ``limit`` per drain, and the DDS queue (``qos.depth``) drops the rest before Python sees them.
+    ``topic`` is resolved by the owner (its namespace and remapping rules), so the reader subscribes
+    to the name the owner would.
     """
 
     def __init__(self, owner: Node, topic: str, msg_type, qos: QoSProfile, limit: int = 200) -> None:
-        # Its own arguments only: the owner's remappings and parameters (e.g. __node) are not for it.
+        # Its own arguments only: the owner's parameters and node-name remapping (e.g. __node) are not
+        # for it. The owner resolves the topic instead, so its namespace and remappings still apply.
+        self.topic = owner.resolve_topic_name(topic)
         self.node = Node(
-            f"{owner.get_name()}_{topic.strip('/').replace('/', '_')}_reader",
+            f"{owner.get_name()}_{topic.strip('/~').replace('/', '_')}_reader",
+            namespace=owner.get_namespace(),
             context=owner.context,
             use_global_arguments=False,
         )
-        self.subscription = self.node.create_subscription(msg_type, topic, lambda _data: None, qos, raw=True)
+        self.subscription = self.node.create_subscription(msg_type, self.topic, lambda _data: None, qos, raw=True)
         self.limit = int(limit)
 
     def drain(self, callback) -> int:

@@ -200,6 +200,23 @@ def actuator_command_from_cdr(data: bytes) -> tuple[int, tuple[float, ...], tupl
     return sec * 1_000_000_000 + nanosec, joints, thrusts
 
 
+def velocity_command_stamped_from_cdr(data: bytes) -> np.ndarray:
+    """(vx, vy, vz [m/s], yaw rate [rad/s]) of a serialised geometry_msgs/TwistStamped (cmd_vel_stamped).
+
+    The header is skipped (the node times commands by their arrival, as for a plain Twist); ValueError
+    for bytes that are not such a message.
+    """
+    endian = _cdr_endian(data)
+    if len(data) < 16:
+        raise ValueError("truncated message")
+    (frame_id_bytes,) = struct.unpack_from(endian + "I", data, 12)  # after the stamp's sec, nanosec
+    pos = _cdr_align(16 + frame_id_bytes, 8)
+    if pos + 48 > len(data):
+        raise ValueError("truncated message")
+    linear_x, linear_y, linear_z, _, _, angular_z = struct.unpack_from(endian + "6d", data, pos)
+    return np.array([linear_x, linear_y, linear_z, angular_z])
+
+
 def velocity_command_from_cdr(data: bytes) -> np.ndarray:
     """(vx, vy, vz [m/s], yaw rate [rad/s]) of a serialised geometry_msgs/Twist (the fields /cmd_vel uses)."""
     endian = _cdr_endian(data)

@@ -10,6 +10,9 @@ so in the simulator's lockstep every step sees one consistent tick. The command 
 /joint_states stamp (the lockstep simulator matches on it); a republished tick gets the same command
 again. ``timer``: a ``rate_hz`` timer on the node clock steps on the latest sensors.
 
+Names are relative (apc_common.names): ``-r __ns:=/robot1`` moves every topic and ``~/reset`` under
+``/robot1``. cmd_vel is a geometry_msgs/Twist, or a TwistStamped with ``cmd_vel_stamped``.
+
 Safety: /cmd_vel older than ``cmd_vel_timeout_s`` -> zero velocity command; non-finite /cmd_vel
 ignored; commands clamped to the trained envelope (robot_spec.COMMAND_LOW/HIGH); sensors older than
 ``sensor_timeout_s`` or a non-finite policy output -> zero thrust, nominal joints. A missing or
@@ -26,7 +29,7 @@ from pathlib import Path
 
 import numpy as np
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
-from geometry_msgs.msg import Twist
+from geometry_msgs.msg import Twist, TwistStamped
 from nav_msgs.msg import Odometry
 from rcl_interfaces.msg import SetParametersResult
 from rclpy.clock import Clock, ClockType
@@ -35,6 +38,7 @@ from rclpy.qos import QoSHistoryPolicy, QoSProfile, QoSReliabilityPolicy, qos_pr
 from sensor_msgs.msg import Imu, JointState
 from std_srvs.srv import Trigger
 
+from apc_common import names
 from apc_common import robot_spec as spec
 from apc_common import ros_conversions as conv
 from apc_common.node_runtime import (
@@ -113,6 +117,12 @@ PARAMETERS: tuple[Parameter, ...] = (
         low=1.0,
         high=1000.0,
     ),
+    Parameter(
+        "cmd_vel_stamped",
+        False,
+        "cmd_vel is geometry_msgs/TwistStamped (true) or geometry_msgs/Twist (false); the other type is not heard",
+        read_only=True,
+    ),
     Parameter("sync_sensors", True, "joint_states trigger: wait for imu/odom/thrust_feedback of the same stamp"),
     Parameter(
         "cmd_vel_timeout_s", 0.5, "cmd_vel older than this (node clock) -> zero velocity command", low=0.0, high=3600.0
@@ -126,6 +136,12 @@ PARAMETERS: tuple[Parameter, ...] = (
         high=1.0,
     ),
     Parameter("estimate_frame", spec.ODOM_FRAME, "frame of the published disturbance force: 'odom' or 'base_link'"),
+    Parameter(
+        "hardware_id",
+        "apc_controller",
+        "hardware_id of the /diagnostics status: which robot this controller drives",
+        read_only=True,
+    ),
     Parameter("torch_threads", 1, "torch intra-op threads (1 is fastest for a batch of one)", read_only=True),
     EXECUTOR_PARAMETER,
 )
@@ -145,6 +161,9 @@ class ApcNode(Node):
         }
         self.add_on_set_parameters_callback(self._on_set_parameters)
 
+        self.hardware_id = g("hardware_id").value
+        # "<node's fully qualified name>: <component>": two stacks' statuses differ on /diagnostics.
+        self.diagnostic_name = names.diagnostic_name(self.get_fully_qualified_name(), names.CONTROL_COMPONENT)
         self.trigger = g("trigger").value
         if self.trigger not in ("joint_states", "timer"):
             raise ValueError(f"parameter trigger must be 'joint_states' or 'timer', got {self.trigger!r}")
@@ -185,7 +204,7 @@ class ApcNode(Node):
         self._cmd_vel_timed_out = True
         self._stale = False
         self._reset_history = False
-        self._last_rejection = self._last_clamp = ""
+        self._last_rejection = self._last_clamp = self._last_failure = ""
         # Statistics (since the last /diagnostics).
         self.compute_s: deque = deque(maxlen=5000)
         self.periods_s: deque = deque(maxlen=5000)
@@ -199,24 +218,30 @@ class ApcNode(Node):
             "cmd_vel_clamped": 0,
             "cmd_vel_timeouts": 0,
             "nonfinite_actions": 0,
+            "step_failures": 0,
             "sensor_rejected": 0,
         }
         self._window_counts = dict(self.counts)
 
-        # Topics. /joint_states is subscribed last: a wait set with several ready sensors hands it out last.
+        # Topics (apc_common.names: relative, so __ns and remapping move them). joint_states is
+        # subscribed last: a wait set with several ready sensors hands it out last.
         sensor = qos_profile_sensor_data
-        self.pub_cmd = self.create_publisher(ActuatorCommand, "/apc/actuator_cmd", STREAM_QOS)
-        self.pub_est = self.create_publisher(DisturbanceEstimate, "/apc/disturbance_estimate", STREAM_QOS)
-        self.pub_diag = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
-        # /cmd_vel is read once per control step from a subscription of a helper node that no executor
+        self.pub_cmd = self.create_publisher(ActuatorCommand, names.ACTUATOR_CMD, STREAM_QOS)
+        self.pub_est = self.create_publisher(DisturbanceEstimate, names.DISTURBANCE_ESTIMATE, STREAM_QOS)
+        self.pub_diag = self.create_publisher(DiagnosticArray, names.DIAGNOSTICS, 10)
+        # cmd_vel is read once per control step from a subscription of a helper node that no executor
         # spins (CommandReader): a flood on it then costs only what is read, and cannot queue up
         # events ahead of the sensors of the next tick.
-        self.cmd_vel_reader = CommandReader(self, "/cmd_vel", Twist, CMD_VEL_QOS)
-        self.create_subscription(Imu, "/imu", self._on_imu, sensor)
-        self.create_subscription(Odometry, "/odom", self._on_odom, sensor)
-        self.create_subscription(ThrustFeedback, "/thrust_feedback", self._on_thrust, sensor)
-        self.create_subscription(JointState, "/joint_states", self._on_joint_states, sensor)
-        self.create_service(Trigger, "~/reset", self._on_reset)
+        # One type per topic in DDS: with cmd_vel_stamped a plain Twist publisher does not match (and
+        # the reverse), so the other type is never delivered.
+        stamped = bool(g("cmd_vel_stamped").value)
+        self._cmd_vel_from_cdr = conv.velocity_command_stamped_from_cdr if stamped else conv.velocity_command_from_cdr
+        self.cmd_vel_reader = CommandReader(self, names.CMD_VEL, TwistStamped if stamped else Twist, CMD_VEL_QOS)
+        self.create_subscription(Imu, names.IMU, self._on_imu, sensor)
+        self.create_subscription(Odometry, names.ODOM, self._on_odom, sensor)
+        self.create_subscription(ThrustFeedback, names.THRUST_FEEDBACK, self._on_thrust, sensor)
+        self.create_subscription(JointState, names.JOINT_STATES, self._on_joint_states, sensor)
+        self.create_service(Trigger, names.APC_RESET_SERVER, self._on_reset)
         period = 1.0 / g("rate_hz").value
         self.create_timer(period, self._on_timer)  # node clock: sim time under use_sim_time
         self.create_timer(1.0, self._publish_diagnostics, clock=Clock(clock_type=ClockType.STEADY_TIME))
@@ -256,17 +281,19 @@ class ApcNode(Node):
         # Called for every message, so a flood must cost little: read the CDR bytes directly (raw
         # subscription), count, never log here (the 1 Hz diagnostics log the counts).
         try:
-            cmd = conv.velocity_command_from_cdr(data)
+            cmd = self._cmd_vel_from_cdr(data)
             if not np.all(np.isfinite(cmd)):
                 raise ValueError(f"non-finite values {cmd.tolist()}")
         except ValueError as error:
             self.counts["cmd_vel_rejected"] += 1
-            self._last_rejection = f"/cmd_vel: {error}"
+            self._last_rejection = f"{self.cmd_vel_reader.topic}: {error}"
             return
         clamped = np.clip(cmd, COMMAND_LOW, COMMAND_HIGH)
         if not np.array_equal(clamped, cmd):
             self.counts["cmd_vel_clamped"] += 1
-            self._last_clamp = f"/cmd_vel {cmd.tolist()} clamped to the trained envelope {clamped.tolist()}"
+            self._last_clamp = (
+                f"{self.cmd_vel_reader.topic} {cmd.tolist()} clamped to the trained envelope {clamped.tolist()}"
+            )
         self._cmd_vel = clamped
         self._cmd_vel_time = self._now_ns()
 
@@ -275,13 +302,13 @@ class ApcNode(Node):
 
     def _reject_sensor(self, name: str, error: Exception) -> None:
         self.counts["sensor_rejected"] += 1
-        self._last_rejection = f"/{name}: {error}"
+        self._last_rejection = f"{self.resolve_topic_name(name)}: {error}"
 
     def _on_imu(self, msg: Imu) -> None:
         try:
             quat, ang = conv.imu_arrays(msg)
         except ValueError as error:
-            return self._reject_sensor("imu", error)
+            return self._reject_sensor(names.IMU, error)
         self._store("imu", msg.header.stamp, quat=quat, ang_vel=ang)
         self._maybe_step()
 
@@ -289,7 +316,7 @@ class ApcNode(Node):
         try:
             lin, quat = conv.odom_arrays(msg)
         except ValueError as error:
-            return self._reject_sensor("odom", error)
+            return self._reject_sensor(names.ODOM, error)
         self._store("odom", msg.header.stamp, lin_vel=lin, quat=quat)
         self._maybe_step()
 
@@ -297,7 +324,7 @@ class ApcNode(Node):
         try:
             thrust = conv.thrust_feedback_array(msg)
         except ValueError as error:
-            return self._reject_sensor("thrust_feedback", error)
+            return self._reject_sensor(names.THRUST_FEEDBACK, error)
         self._store("thrust", msg.header.stamp, thrust=thrust)
         self._maybe_step()
 
@@ -305,7 +332,7 @@ class ApcNode(Node):
         try:
             pos, vel = conv.joint_state_arrays(msg)
         except ValueError as error:
-            return self._reject_sensor("joint_states", error)
+            return self._reject_sensor(names.JOINT_STATES, error)
         stamp = conv.time_to_ns(msg.header.stamp)
         self.joints = {"stamp": stamp, "arrival": self._now_ns(), "pos": pos, "vel": vel}
         if self._first_joints_arrival is None:
@@ -345,6 +372,8 @@ class ApcNode(Node):
         try:
             self.step(stamp)
         except Exception as error:  # noqa: BLE001 - never die mid-mission: hold the robot safe instead
+            self.counts["step_failures"] += 1
+            self._last_failure = f"{type(error).__name__}: {error}"
             self.get_logger().error(
                 f"control step failed ({type(error).__name__}: {error}): safe output", throttle_duration_sec=1.0
             )
@@ -383,7 +412,7 @@ class ApcNode(Node):
         if self._cmd_vel_time is None or self._now_ns() - self._cmd_vel_time > timeout_ns:
             if not self._cmd_vel_timed_out and self._cmd_vel_time is not None:
                 self.counts["cmd_vel_timeouts"] += 1
-                self.get_logger().warning("/cmd_vel timed out: zero velocity command")
+                self.get_logger().warning(f"{self.cmd_vel_reader.topic} timed out: zero velocity command")
             self._cmd_vel_timed_out = True
             return np.zeros(4)
         self._cmd_vel_timed_out = False
@@ -485,11 +514,21 @@ class ApcNode(Node):
             self.get_logger().warning(
                 f"{window['cmd_vel_clamped']} /cmd_vel clamped in the last second ({self._last_clamp})"
             )
-        status = DiagnosticStatus(name="apc_node: control loop", hardware_id="apc_controller")
+        # REP-107 / diagnostic_msgs: ERROR while the robot gets the safe output instead of control
+        # (stale sensors, a non-finite policy output, a failed step), WARN for degraded control, else OK.
+        status = DiagnosticStatus(name=self.diagnostic_name, hardware_id=self.hardware_id)
         if self._stale:
             status.level, status.message = DiagnosticStatus.ERROR, "sensors stale: safe output"
         elif window["nonfinite_actions"]:
-            status.level, status.message = DiagnosticStatus.ERROR, "policy produced non-finite actions: safe output"
+            status.level = DiagnosticStatus.ERROR
+            status.message = (
+                f"policy produced non-finite actions {window['nonfinite_actions']} times in 1 s: safe output"
+            )
+        elif window["step_failures"]:
+            status.level, status.message = (
+                DiagnosticStatus.ERROR,
+                f"control step failed: safe output ({self._last_failure})",
+            )
         elif window["deadline_misses"]:
             status.level, status.message = DiagnosticStatus.WARN, f"{window['deadline_misses']} deadline misses"
         elif window["missed_ticks"]:
@@ -513,6 +552,8 @@ class ApcNode(Node):
                 f"{np.percentile(np.abs(periods - np.median(periods)), 99):.3f}" if periods.size else "nan"
             ),
             "deadline_s": str(self._p["deadline_s"]),
+            "cmd_vel_topic": self.cmd_vel_reader.topic,
+            "last_rejection": self._last_rejection,
             # The velocity command the policy is following now (zero while /cmd_vel is timed out).
             "cmd_vel_timed_out": "true" if self._cmd_vel_timed_out else "false",
             "cmd_vel_in_use": " ".join(

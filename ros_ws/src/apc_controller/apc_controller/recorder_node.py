@@ -32,20 +32,12 @@ from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPo
 from rclpy.topic_endpoint_info import TopicEndpointInfo
 from rosbags.interfaces import Qos, QosDurability, QosHistory, QosLiveliness, QosReliability, QosTime
 
+from apc_common import names
 from apc_common.node_runtime import EXECUTOR_PARAMETER, Parameter, declare_parameters, run_node, spin_until_stopped
 from apc_controller.bags import COMPRESSIONS, DEFAULT_COMPRESSION, DEFAULT_FLUSH_PERIOD_S, BagWriter
 
-DEFAULT_TOPICS = {
-    "/joint_states": "sensor_msgs/msg/JointState",
-    "/imu": "sensor_msgs/msg/Imu",
-    "/odom": "nav_msgs/msg/Odometry",
-    "/thrust_feedback": "apc_msgs/msg/ThrustFeedback",
-    "/sim/ground_truth": "apc_msgs/msg/SimGroundTruth",
-    "/apc/actuator_cmd": "apc_msgs/msg/ActuatorCommand",
-    "/apc/disturbance_estimate": "apc_msgs/msg/DisturbanceEstimate",
-    "/cmd_vel": "geometry_msgs/msg/Twist",
-    "/diagnostics": "diagnostic_msgs/msg/DiagnosticArray",
-}
+#: The stack's topics (relative: they resolve in the recorder's namespace) and their types.
+DEFAULT_TOPICS = names.RECORDED_TOPICS
 #: Wall-clock period of the check for new publishers [s] (wall: before /clock, sim time stands still).
 DISCOVERY_PERIOD_S = 0.1
 #: Every this many discovery checks, subscribed topics are checked for publishers they cannot hear.
@@ -53,6 +45,17 @@ MISMATCH_CHECK_EVERY = 10
 #: The drain at shutdown ends once nothing arrived for this long [s] (long enough for the middleware's
 #: threads, themselves just resumed after a stall, to hand over what they hold on a loaded machine).
 DRAIN_IDLE_S = 0.5
+
+
+def stack_topic_type(resolved: str) -> str | None:
+    """The type of the stack's topic ``resolved`` (a fully qualified name, in any namespace), or None.
+
+    ``/odom``, ``/robot1/odom`` and ``/robot2/sim/ground_truth`` are the stack's; so is ``/diagnostics``.
+    """
+    for name, msgtype in DEFAULT_TOPICS.items():
+        if resolved == name or (not name.startswith("/") and resolved.endswith("/" + name)):
+            return msgtype
+    return None
 
 
 def get_message(msgtype: str):
@@ -64,7 +67,12 @@ def get_message(msgtype: str):
 #: Every recorder_node parameter (docs/ros_interface.md lists them with these defaults).
 PARAMETERS: tuple[Parameter, ...] = (
     Parameter("output", "", "bag directory to create (required)", read_only=True),
-    Parameter("topics", list(DEFAULT_TOPICS), "topics to record (default: the APC stack's topics)", read_only=True),
+    Parameter(
+        "topics",
+        list(DEFAULT_TOPICS),
+        "topics to record, resolved in the node's namespace (default: the APC stack's topics there)",
+        read_only=True,
+    ),
     # 2000: a 1 s stall at the lockstep simulator's up to ~250 ticks/s is 250 messages a topic.
     Parameter("queue_depth", 2000, "keep-last depth of each subscription", read_only=True),
     Parameter(
@@ -162,16 +170,21 @@ class RecorderNode(Node):
         self.drain_timeout_s = float(self.get_parameter("drain_timeout_s").value)
         if not output:
             raise ValueError("recorder_node needs the 'output' parameter (a new bag directory)")
-        unknown = [t for t in topics if t not in DEFAULT_TOPICS]
+        resolved = {topic: self.resolve_topic_name(topic) for topic in topics}  # namespace and remapping
+        types = {topic: stack_topic_type(name) for topic, name in resolved.items()}
+        unknown = [topic for topic, msgtype in types.items() if msgtype is None]
         if unknown:
-            raise ValueError(f"recorder_node knows the types of {sorted(DEFAULT_TOPICS)}, not of {unknown}")
+            raise ValueError(
+                f"recorder_node knows the types of the stack's topics {list(DEFAULT_TOPICS)} (in any namespace), "
+                f"not of {unknown}"
+            )
         if self.queue_depth < 1:
             raise ValueError(f"parameter queue_depth must be >= 1, got {self.queue_depth}")
         compression = self.get_parameter("compression").value
         if compression not in COMPRESSIONS:
             raise ValueError(f"parameter compression must be one of {sorted(COMPRESSIONS)}, got {compression!r}")
         self.bag = BagWriter(output, flush_period_s=self.get_parameter("flush_period_s").value, compression=compression)
-        self._pending = {topic: DEFAULT_TOPICS[topic] for topic in topics}  # not subscribed yet
+        self._pending = {resolved[topic]: types[topic] for topic in topics}  # not subscribed yet
         self._qos: dict[str, QoSProfile] = {}  # topic -> its subscription's QoS
         self._warned: set[str] = set()
         self._seen: set[str] = set()
@@ -194,6 +207,7 @@ class RecorderNode(Node):
             if qos is None:
                 continue
             del self._pending[topic]
+            msgtype = self._published_type(topic, msgtype, publishers)
             self.bag.add_connection(topic, msgtype, offered_qos=[to_bag_qos(p.qos_profile) for p in publishers])
             self.create_subscription(get_message(msgtype), topic, self._callback(topic, msgtype), qos, raw=True)
             self._qos[topic] = qos
@@ -213,6 +227,21 @@ class RecorderNode(Node):
                         f"{topic}: a publisher appeared whose QoS the subscription cannot match "
                         f"({unheard[0].node_name}); its messages are not recorded"
                     )
+
+    def _published_type(self, topic: str, expected: str, publishers: list[TopicEndpointInfo]) -> str:
+        """The type the publishers use when they agree and it imports (e.g. geometry_msgs/msg/TwistStamped
+        on cmd_vel for apc_node's cmd_vel_stamped), else ``expected``: a subscription of another type
+        would hear nothing."""
+        offered = {p.topic_type for p in publishers}
+        if len(offered) != 1 or offered == {expected}:
+            return expected
+        (msgtype,) = offered
+        try:
+            get_message(msgtype)
+        except (ImportError, AttributeError, ValueError):
+            self.get_logger().warning(f"{topic}: cannot import its type {msgtype}; subscribing as {expected}")
+            return expected
+        return msgtype
 
     def _flush(self) -> None:
         self.bag.flush_if_due()

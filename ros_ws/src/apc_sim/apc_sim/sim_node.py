@@ -4,8 +4,9 @@ Parameters, topics, QoS, timing and safety around :class:`apc_sim.simulator.Simu
 of the training env, never resetting by itself). Topics, services and parameters: docs/ros_interface.md.
 
 Per 50 Hz tick k (sim time k * 0.02 s) it publishes, in this order and all stamped k * 0.02 s:
-``/clock``, ``/sim/ground_truth``, ``/imu``, ``/odom``, ``/thrust_feedback`` and ``/joint_states``
-(last, so a controller that ticks on it has the rest of the tick).
+``/clock``, ``sim/ground_truth``, ``imu``, ``odom``, ``thrust_feedback`` and ``joint_states``
+(last, so a controller that ticks on it has the rest of the tick). The names are relative
+(apc_common.names): ``--ros-args -r __ns:=/robot1`` moves them and the services under ``/robot1``.
 
 Modes (parameter ``mode``):
   lockstep  publish tick k, wait for the ActuatorCommand stamped k (a later stamp, or a zero stamp,
@@ -39,6 +40,7 @@ from rosgraph_msgs.msg import Clock as ClockMsg
 from sensor_msgs.msg import Imu, JointState
 from std_srvs.srv import Trigger
 
+from apc_common import names
 from apc_common import robot_spec as spec
 from apc_common import ros_conversions as conv
 from apc_common.node_runtime import (
@@ -122,7 +124,7 @@ PARAMETERS: tuple[Parameter, ...] = (
     Parameter(
         "lockstep_wait_for_subscribers",
         0,
-        "lockstep: also hold tick 0 until /odom has this many matched "
+        "lockstep: also hold tick 0 until odom has this many matched "
         "subscriptions (so a recorder or test probe that discovers the simulator late misses no tick)",
         read_only=True,
     ),
@@ -142,7 +144,13 @@ PARAMETERS: tuple[Parameter, ...] = (
     Parameter("seed", 0, "seed of the world processes, initial state and noise (reset re-seeds)", read_only=True),
     Parameter("scenario_file", "", "YAML/JSON scenario (Scenario.from_dict keys); '' = none", read_only=True),
     Parameter("water_enabled", True, "water (fluid forces, buoyancy); false = land with a floor", read_only=True),
-    Parameter("publish_ground_truth", True, "publish /sim/ground_truth"),
+    Parameter("publish_ground_truth", True, "publish sim/ground_truth"),
+    Parameter(
+        "hardware_id",
+        "apc_sim",
+        "hardware_id of the /diagnostics status: which (simulated) robot this simulator is",
+        read_only=True,
+    ),
     # The plant (apc_sim.env_config.PlantVariation): the defaults are the nominal robot.
     Parameter(
         "actuation_latency_steps",
@@ -223,6 +231,9 @@ class SimNode(Node):
             )
         }
 
+        self.hardware_id = g("hardware_id").value
+        # "<node's fully qualified name>: <component>": two stacks' statuses differ on /diagnostics.
+        self.diagnostic_name = names.diagnostic_name(self.get_fully_qualified_name(), names.SIM_COMPONENT)
         self.mode = g("mode").value
         if self.mode not in MODES:
             raise ValueError(f"parameter mode must be one of {MODES}, got {self.mode!r}")
@@ -253,20 +264,22 @@ class SimNode(Node):
         self._last_rejection = ""
 
         # Topics.
-        self.pub_clock = self.create_publisher(ClockMsg, "/clock", CLOCK_QOS)
-        self.pub_truth = self.create_publisher(SimGroundTruth, "/sim/ground_truth", STREAM_QOS)
-        self.pub_imu = self.create_publisher(Imu, "/imu", STREAM_QOS)
-        self.pub_odom = self.create_publisher(Odometry, "/odom", STREAM_QOS)
-        self.pub_thrust = self.create_publisher(ThrustFeedback, "/thrust_feedback", STREAM_QOS)
-        self.pub_joints = self.create_publisher(JointState, "/joint_states", STREAM_QOS)
+        # Topics and services (apc_common.names: relative, so __ns and remapping move them; /clock and
+        # /diagnostics absolute by ROS convention).
+        self.pub_clock = self.create_publisher(ClockMsg, names.CLOCK, CLOCK_QOS)
+        self.pub_truth = self.create_publisher(SimGroundTruth, names.GROUND_TRUTH, STREAM_QOS)
+        self.pub_imu = self.create_publisher(Imu, names.IMU, STREAM_QOS)
+        self.pub_odom = self.create_publisher(Odometry, names.ODOM, STREAM_QOS)
+        self.pub_thrust = self.create_publisher(ThrustFeedback, names.THRUST_FEEDBACK, STREAM_QOS)
+        self.pub_joints = self.create_publisher(JointState, names.JOINT_STATES, STREAM_QOS)
         # Commands are read by the stepping loop itself (CommandReader, no executor events): a flood on
         # the topic costs only what is read and cannot delay the controller's command behind a queue.
-        self.command_reader = CommandReader(self, "/apc/actuator_cmd", ActuatorCommand, COMMAND_SUBSCRIPTION_QOS)
-        self.pub_diag = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
+        self.command_reader = CommandReader(self, names.ACTUATOR_CMD, ActuatorCommand, COMMAND_SUBSCRIPTION_QOS)
+        self.pub_diag = self.create_publisher(DiagnosticArray, names.DIAGNOSTICS, 10)
         self.create_timer(1.0, self._report, clock=Clock(clock_type=ClockType.STEADY_TIME))
-        self.create_service(Trigger, "/sim/reset", self._on_reset)
-        self.create_service(InjectFault, "/sim/inject_fault", self._on_inject_fault)
-        self.create_service(SetDisturbance, "/sim/set_disturbance", self._on_set_disturbance)
+        self.create_service(Trigger, names.SIM_RESET, self._on_reset)
+        self.create_service(InjectFault, names.SIM_INJECT_FAULT, self._on_inject_fault)
+        self.create_service(SetDisturbance, names.SIM_SET_DISTURBANCE, self._on_set_disturbance)
         self.add_on_set_parameters_callback(self._on_set_parameters)
         self._init_messages()
 
@@ -439,7 +452,8 @@ class SimNode(Node):
                 self._watchdog_tripped = True
                 self.counts["watchdog_trips"] += 1
                 self.get_logger().warning(
-                    f"watchdog: no valid /apc/actuator_cmd for {age_ticks * spec.POLICY_DT_S:.2f} s of sim time: "
+                    f"watchdog: no valid {self.command_reader.topic} for {age_ticks * spec.POLICY_DT_S:.2f} s "
+                    "of sim time: "
                     "zero thrust, joints held at the nominal pose"
                 )
             return spec.NOMINAL_JOINT_POS_RAD, np.zeros(spec.NUM_THRUSTERS)
@@ -466,23 +480,31 @@ class SimNode(Node):
         self._window_counts = dict(self.counts)
         if window["commands_rejected"]:
             self.get_logger().warning(
-                f"rejected {window['commands_rejected']} /apc/actuator_cmd messages in the last second "
+                f"rejected {window['commands_rejected']} {self.command_reader.topic} messages in the last second "
                 f"(last: {self._last_rejection}); holding the last valid command"
             )
-        status = DiagnosticStatus(name="sim_node: simulation", hardware_id="apc_sim")
+        # REP-107 / diagnostic_msgs: ERROR while the robot is not under control (the watchdog holds
+        # it, or the physics blew up), WARN for what degrades without stopping it, else OK.
+        status = DiagnosticStatus(name=self.diagnostic_name, hardware_id=self.hardware_id)
         if self._watchdog_tripped:
-            status.level, status.message = DiagnosticStatus.ERROR, "watchdog: no valid actuator command"
+            status.level = DiagnosticStatus.ERROR
+            status.message = "watchdog: no valid actuator command, zero thrust and nominal joints"
         elif window["instabilities"]:
             status.level, status.message = DiagnosticStatus.ERROR, "unstable simulation reset"
         elif window["commands_rejected"] >= REJECTED_WARN_PER_S:
             status.level = DiagnosticStatus.WARN
             status.message = f"{window['commands_rejected']} actuator commands rejected in 1 s"
+        elif self._last_cmd_tick is None:
+            status.level = DiagnosticStatus.WARN
+            status.message = "no valid actuator command yet: zero thrust and nominal joints"
         else:
             status.level, status.message = DiagnosticStatus.OK, "ok"
         values = {
             "mode": self.mode,
             "sim_time_s": f"{self.tick * spec.POLICY_DT_S:.2f}",
             "watchdog_tripped": "true" if self._watchdog_tripped else "false",
+            "watchdog_timeout_s": str(self._p["watchdog_timeout_s"]),
+            "command_topic": self.command_reader.topic,
             "last_rejection": self._last_rejection,
         }
         values.update({f"{k}_total": str(v) for k, v in self.counts.items()})
@@ -519,7 +541,7 @@ class SimNode(Node):
         else:
             response.success = True
             response.message = f"thruster {index} ({spec.LEG_NAMES[index]}) health set to {health:.2f}"
-        self._log_service("/sim/inject_fault", response)
+        self._log_service(self.resolve_service_name(names.SIM_INJECT_FAULT), response)
         return response
 
     @_service
@@ -530,7 +552,7 @@ class SimNode(Node):
             response.success = True
         except ValueError as error:
             response.success, response.message = False, str(error)
-        self._log_service("/sim/set_disturbance", response)
+        self._log_service(self.resolve_service_name(names.SIM_SET_DISTURBANCE), response)
         return response
 
     def _log_service(self, name: str, response) -> None:
@@ -573,7 +595,8 @@ class SimNode(Node):
                     if not waiting_logged:
                         waiting_logged = True
                         self.get_logger().info(
-                            "lockstep: waiting for the first /apc/actuator_cmd (republishing the current tick)"
+                            f"lockstep: waiting for the first {self.command_reader.topic} "
+                            "(republishing the current tick)"
                         )
                     self.publish_state()
                 else:

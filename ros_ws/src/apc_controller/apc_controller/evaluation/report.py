@@ -7,6 +7,7 @@ from pathlib import Path
 
 import numpy as np
 
+from apc_common import names
 from apc_common import robot_spec as spec
 from apc_controller.bags import read_bag
 from apc_controller.evaluation import metrics
@@ -17,12 +18,17 @@ def _stamp(msg) -> float:
     return msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9
 
 
-def load_run(bag: Path, start_time_s: float | None = None) -> dict[str, np.ndarray]:
+def load_run(bag: Path, start_time_s: float | None = None, namespace: str = "/") -> dict[str, np.ndarray]:
     """Time series of a run, sampled at the odometry ticks (sim time [s]); with ``start_time_s`` only
-    the ticks from then on (e.g. from the reset a mission counts from)."""
+    the ticks from then on (e.g. from the reset a mission counts from). ``namespace``: the stack's, whose
+    topics the bag holds (``/robot1/odom``, ...)."""
+    odom_topic, cmd_topic, truth_topic = (
+        names.qualify(n, namespace) for n in (names.ODOM, names.CMD_VEL, names.GROUND_TRUTH)
+    )
+    topics = [odom_topic, cmd_topic, truth_topic, names.qualify(names.DISTURBANCE_ESTIMATE, namespace)]
     odom, cmd, truth, estimate = [], [], [], []
-    for topic, log_ns, msg in read_bag(bag, ["/odom", "/cmd_vel", "/sim/ground_truth", "/apc/disturbance_estimate"]):
-        if topic == "/odom":
+    for topic, log_ns, msg in read_bag(bag, topics):
+        if topic == odom_topic:
             t = msg.twist.twist
             q = msg.pose.pose.orientation
             odom.append(
@@ -40,21 +46,21 @@ def load_run(bag: Path, start_time_s: float | None = None) -> dict[str, np.ndarr
                     q.z,
                 )
             )
-        elif topic == "/cmd_vel":
+        elif topic == cmd_topic:
             cmd.append((log_ns * 1e-9, msg.linear.x, msg.linear.y, msg.linear.z, msg.angular.z))
-        elif topic == "/sim/ground_truth":
+        elif topic == truth_topic:
             f = msg.disturbance_force_n
             truth.append((_stamp(msg), f.x, f.y, f.z, *list(msg.thruster_health)))
         else:
             f = msg.force_n
             estimate.append((_stamp(msg), f.x, f.y, f.z, *list(msg.thruster_health)))
     if not odom:
-        raise ValueError(f"bag {bag} has no /odom messages")
+        raise ValueError(f"bag {bag} has no {odom_topic} messages")
     odom = np.array(sorted(odom))
     if start_time_s is not None:
         odom = odom[odom[:, 0] >= start_time_s - 1e-9]
         if not odom.size:
-            raise ValueError(f"bag {bag} has no /odom messages after sim time {start_time_s:.2f} s")
+            raise ValueError(f"bag {bag} has no {odom_topic} messages after sim time {start_time_s:.2f} s")
     t = odom[:, 0]
 
     def hold(samples: list, width: int) -> np.ndarray:
@@ -110,15 +116,17 @@ def compute_metrics(run: dict) -> dict:
     return result
 
 
-def write_report(bag: Path, out_dir: Path, title: str = "APC mission", start_time_s: float | None = None) -> dict:
+def write_report(
+    bag: Path, out_dir: Path, title: str = "APC mission", start_time_s: float | None = None, namespace: str = "/"
+) -> dict:
     """Write report.md, metrics.json and plot.png for the run in ``bag`` (from sim time ``start_time_s``
-    on, if given); returns the metrics."""
+    on, if given; the stack's topics in ``namespace``); returns the metrics."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    run = load_run(bag, start_time_s)
+    run = load_run(bag, start_time_s, namespace)
     result = compute_metrics(run)
     if start_time_s is not None:
         result["start_time_s"] = start_time_s
