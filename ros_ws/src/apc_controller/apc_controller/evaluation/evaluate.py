@@ -24,7 +24,7 @@ from apc_controller.learning.bundle import PolicyBundle, PolicyOutput
 from apc_controller.learning.config import TrainConfig
 from apc_controller.learning.runners import load_frozen_actor
 from apc_sim.batched_env import BatchedAmphibiousEnv
-from apc_sim.env_config import EnvConfig
+from apc_sim.env_config import EnvConfig, PlantVariation
 
 
 def _difference_ci95(a: np.ndarray, b: np.ndarray) -> tuple[float, float]:
@@ -56,7 +56,7 @@ class TeacherPolicy:
 
 class TeacherController:
     """Step interface of :class:`~apc_controller.learning.bundle.BundleController`, plus the privileged
-    vector (``_step`` passes it when ``needs_privileged``)."""
+    vector (``policy_step`` passes it when ``needs_privileged``)."""
 
     needs_privileged = True
 
@@ -79,7 +79,7 @@ class TeacherController:
         """Nothing to forget: the teacher reads the true privileged vector, it keeps no history."""
 
 
-def _step(controller: ControllerStep, obs: np.ndarray, env: BatchedAmphibiousEnv) -> StepResult:
+def policy_step(controller: ControllerStep, obs: np.ndarray, env: BatchedAmphibiousEnv) -> StepResult:
     """One controller step on the env's observation (built by the same builder with the same previous
     action); a teacher (``needs_privileged``) also gets the env's true privileged vector."""
     if getattr(controller.stepper, "needs_privileged", False):
@@ -124,7 +124,7 @@ def rollout(
                 for env_id, (fault_step, thruster) in enumerate(fault_schedule):
                     if t == fault_step:
                         env.thrusters.set_health(env_id, thruster, 0.0)
-            out = _step(controller, obs, env)
+            out = policy_step(controller, obs, env)
             rec["commands"][t] = env.commands
             rec["disturbance_world"][t] = env.disturbance_force_world_n
             rec["disturbance_body"][t] = env.disturbance_force_body_n
@@ -152,14 +152,18 @@ def evaluate_tracking(
     seed: int = 0,
     nthread: int | None = None,
     disturbance_application: str = "random_point",
+    plant_variation: PlantVariation | None = None,
 ) -> dict:
     """Tracking metrics at one disturbance level; per-episode values for confidence intervals.
-    ``disturbance_application`` "centre" (no torque) is a diagnostic; the protocol's is the default."""
+    ``disturbance_application`` "centre" (no torque) is a diagnostic; the protocol's is the default.
+    ``plant_variation``: the simulated robot differs from the nominal one (the robustness table); the
+    commands and disturbances of a seed are the same whatever the plant, so runs pair by episode."""
     cfg = dataclasses.replace(
         EnvConfig(),
         disturbance_max_n=disturbance_n,
         fault_probability=0.0,
         disturbance_application=disturbance_application,
+        plant_variation=plant_variation,
     )
     rec = rollout(bundle, cfg, episodes, seed, nthread)
     alive = rec["alive"].astype(bool)
@@ -310,7 +314,7 @@ def evaluate_command_response(
     response, samples = np.zeros((count, 4)), 0
     try:
         for t in range(int(round(duration_s / spec.POLICY_DT_S))):
-            out = _step(controller, obs, env)
+            out = policy_step(controller, obs, env)
             obs, _, terminated, _, info = env.step(out.action)
             alive &= ~terminated
             if t * spec.POLICY_DT_S >= settle_s:
@@ -395,7 +399,7 @@ def evaluate_scenarios(bundle: PolicyBundle, episodes: int = 32, seed: int = 200
                     if t == 199:
                         controller.reset()
                     continue
-                out = _step(controller, obs, env)
+                out = policy_step(controller, obs, env)
                 obs, _, _, _, info = env.step(out.action)
                 if push is not None and 195 <= t < 205:
                     samples.append(np.linalg.norm(out.disturbance_force_body_n - env.disturbance_force_body_n, axis=1))
