@@ -1,4 +1,4 @@
-"""`ros2 run` starts both nodes; they exit 0 on SIGINT and SIGTERM; unknown names are listed."""
+"""`ros2 run` starts the nodes; they exit 0 on SIGINT and SIGTERM; unknown names are listed."""
 
 import os
 import shutil
@@ -10,7 +10,7 @@ from conftest import node_env, require_sourced_env
 
 require_sourced_env()
 
-NODES = [('apc_sim', 'sim_node'), ('apc_controller', 'apc_node')]
+NODES = [('apc_sim', 'sim_node'), ('apc_controller', 'apc_node'), ('apc_controller', 'path_follower')]
 
 
 def _is_shim():

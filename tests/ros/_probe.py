@@ -23,6 +23,7 @@ from rclpy.node import Node
 from rclpy.qos import QoSHistoryPolicy, QoSProfile, QoSReliabilityPolicy
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import Imu, JointState
+from std_msgs.msg import Float64
 from std_srvs.srv import Trigger
 
 from apc_common import names
@@ -45,12 +46,20 @@ TOPICS = {
     names.ACTUATOR_CMD: (ActuatorCommand, RELIABLE),
     names.DISTURBANCE_ESTIMATE: (DisturbanceEstimate, RELIABLE),
     names.DIAGNOSTICS: (DiagnosticArray, RELIABLE),
+    # path_follower's outputs (tests/ros/test_path_follower.py).
+    names.CMD_VEL: (Twist, RELIABLE),
+    names.PATH_FOLLOWER_CROSS_TRACK: (Float64, RELIABLE),
 }
 SERVICES = {
     names.SIM_RESET: Trigger,
     names.SIM_INJECT_FAULT: InjectFault,
     names.SIM_SET_DISTURBANCE: SetDisturbance,
     names.APC_RESET: Trigger,
+}
+#: path_follower's services: clients only in a probe made with ``Probe(path_follower=True)``.
+PATH_FOLLOWER_SERVICES = {
+    names.PATH_FOLLOWER_STOP: Trigger,
+    names.PATH_FOLLOWER_FOLLOW: Trigger,
 }
 
 
@@ -85,9 +94,11 @@ class Probe:
         maxlen: int = 50000,
         namespace: str = "/",
         remap: dict[str, str] | None = None,
+        path_follower: bool = False,
     ):
         """Record ``topics`` (default DEFAULT_TOPICS) in ``namespace``; ``remap`` maps a stack name to
-        the name used instead (e.g. ``{"/clock": "/robot1/clock"}``)."""
+        the name used instead (e.g. ``{"/clock": "/robot1/clock"}``); ``path_follower`` adds clients of
+        path_follower's services."""
         self.ctx = Context()
         rclpy.init(context=self.ctx)
         self.node = Node(name, namespace=namespace, context=self.ctx)
@@ -101,7 +112,8 @@ class Probe:
         self.cmd_vel_pub = self.node.create_publisher(Twist, names.CMD_VEL, 10)
         self.actuator_pub = self.node.create_publisher(ActuatorCommand, names.ACTUATOR_CMD, 10)
         # Clients are made before the executor thread starts (and kept: destroying one while it spins is racy).
-        self._clients = {name: self.node.create_client(srv_type, name) for name, srv_type in SERVICES.items()}
+        services = {**SERVICES, **(PATH_FOLLOWER_SERVICES if path_follower else {})}
+        self._clients = {name: self.node.create_client(srv_type, name) for name, srv_type in services.items()}
         self._cmd = None
         self._cmd_rate = 100.0
         self._stop = threading.Event()

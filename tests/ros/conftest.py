@@ -107,8 +107,8 @@ def pytest_configure(config):
 @pytest.fixture
 def stack(start_node):
     """Start the nodes: ``stack.sim(**params)``, ``stack.apc(policy_path, **params)``,
-    ``stack.recorder(output, **params)`` -> NodeProcess; each also takes ``namespace="/robot1"`` and
-    ``remap={"/clock": "/robot1/clock"}`` (ROS remapping rules)."""
+    ``stack.recorder(output, **params)``, ``stack.path_follower(**params)`` -> NodeProcess; each also
+    takes ``namespace="/robot1"`` and ``remap={"/clock": "/robot1/clock"}`` (ROS remapping rules)."""
 
     def launch(package, executable, params, ready, timeout, namespace=None, remap=None):
         p = start_node(["ros2", "run", package, executable, *ros_args(params, namespace, remap)])
@@ -128,5 +128,9 @@ def stack(start_node):
             params = {"use_sim_time": True, "output": str(output), **params}
             ready = wait and r"recorder_node started"
             return launch("apc_controller", "recorder_node", params, ready, 60, namespace, remap)
+
+        def path_follower(self, wait=True, namespace=None, remap=None, **params):
+            ready = wait and r"path_follower started"
+            return launch("apc_controller", "path_follower", params, ready, 60, namespace, remap)
 
     return Stack()

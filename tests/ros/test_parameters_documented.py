@@ -32,6 +32,7 @@ NODES = {
     "sim_node": "apc_sim.sim_node.SimNode",
     "apc_node": "apc_controller.apc_node.ApcNode",
     "recorder_node": "apc_controller.recorder_node.RecorderNode",
+    "path_follower": "apc_controller.path_follower_node.PathFollowerNode",
 }
 
 

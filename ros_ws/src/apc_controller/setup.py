@@ -23,6 +23,7 @@ setup(
         'console_scripts': [
             'apc_node = apc_controller.apc_node:main',
             'recorder_node = apc_controller.recorder_node:main',
+            'path_follower = apc_controller.path_follower_node:main',
         ],
     },
 )

@@ -33,6 +33,15 @@ SIM_SET_DISTURBANCE = "sim/set_disturbance"
 APC_RESET_SERVER = "~/reset"
 APC_RESET = "apc_node/reset"
 
+# path_follower (apc_controller): the path it follows, its cross-track error, its services. The
+# services are its private ``~/stop`` and ``~/follow``; the client-side names follow each.
+PATH_FOLLOWER_PATH = "path_follower/path"
+PATH_FOLLOWER_CROSS_TRACK = "path_follower/cross_track_error"
+PATH_FOLLOWER_STOP_SERVER = "~/stop"
+PATH_FOLLOWER_STOP = "path_follower/stop"
+PATH_FOLLOWER_FOLLOW_SERVER = "~/follow"
+PATH_FOLLOWER_FOLLOW = "path_follower/follow"
+
 #: The stack's recorded topics and their types (recorder_node's default list, in this order).
 RECORDED_TOPICS: dict[str, str] = {
     JOINT_STATES: "sensor_msgs/msg/JointState",
@@ -78,6 +87,7 @@ def qualify(name: str, namespace: str = "/") -> str:
 # ("sim_node: simulation", "robot1/apc_node: control loop"), so two stacks' statuses differ.
 SIM_COMPONENT = "simulation"
 CONTROL_COMPONENT = "control loop"
+GUIDANCE_COMPONENT = "guidance"
 
 
 def diagnostic_name(node_fqn: str, component: str) -> str:
