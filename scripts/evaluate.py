@@ -46,21 +46,13 @@ from apc_controller.evaluation.evaluate import (
     evaluate_tracking,
 )
 from apc_controller.evaluation.metrics import TRACKING_TERMS
-from apc_controller.learning.bundle import MANIFEST_FILE, PolicyBundle
+from apc_controller.learning.bundle import MANIFEST_FILE, PolicyBundle, is_estimator_only
 from apc_controller.learning.config import KNOWN_CONFIGS, apply_override, make_config
 
 REPO = Path(__file__).resolve().parents[1]
 CONTROLLERS = ("allocation", "allocation_oracle")
 CONTROLLERS_DIR = "controllers"
 ESTIMATOR = "apc32_allocation"
-
-
-def is_estimator_only(path: Path) -> bool:
-    """A bundle whose student was trained under the allocation controller: it is that controller's
-    estimator (the "allocation" row), not a policy of its own."""
-    manifest = json.loads((path / MANIFEST_FILE).read_text())
-    stage2 = (manifest.get("config") or {}).get("stage2") or {}
-    return stage2.get("acting_controller") == "allocation"
 
 
 def _fmt(pair) -> str:

@@ -502,3 +502,71 @@ def test_plant_groups_are_settable_from_the_training_command_line():
         apply_override(cfg, 'stage1.env.plant_randomisation={"massscale": [0.9, 1.1]}')
     with pytest.raises(ValueError, match="plant_variation.mass_scale"):
         apply_override(cfg, 'stage1.env.plant_variation={"mass_scale": -1}')
+
+
+# --------------------------------------------------------------------------------------------
+# The buoyancy imbalance in the privileged force (EnvConfig.privileged_buoyancy_imbalance)
+def test_privileged_force_is_the_disturbance_alone_by_default(make_env):
+    """Off (the default): a buoyancy offset changes the plant, not the privileged vector."""
+    env = make_env(2, _cfg(PlantVariation(buoyancy_offset_n=40.0)))
+    env.step(zeros_action(env))
+    force = env.privileged[:, :3] * 50.0
+    np.testing.assert_allclose(force, env.disturbance_force_body_n, rtol=1e-5, atol=1e-4)
+
+
+@pytest.mark.parametrize(
+    ("variation", "expected_up_n"),
+    [
+        (PlantVariation(buoyancy_offset_n=40.0), 40.0),
+        (PlantVariation(buoyancy_offset_n=-25.0, mass_scale=1.1), -25.0),  # buoyancy keeps its ratio
+        (PlantVariation(mass_scale=0.9), 0.0),
+    ],
+)
+def test_privileged_force_carries_the_buoyancy_imbalance(make_env, variation, expected_up_n):
+    """On: the privileged force is the disturbance plus the net buoyancy-minus-weight change against the
+    nominal robot, as a world-vertical force seen in the trunk frame."""
+    cfg = dataclasses.replace(_cfg(variation), privileged_buoyancy_imbalance=True)
+    env = make_env(2, cfg)
+    env.step(zeros_action(env))
+    assert env.plant_buoyancy_imbalance_n == pytest.approx([expected_up_n] * 2, abs=1e-6)
+    from apc_common import observation
+
+    rot = observation.quat_wxyz_to_rotmat(env.state[:, env._qpos][:, 3:7])
+    world = env.disturbance_force_world_n.copy()
+    world[:, 2] += expected_up_n
+    expected_body = np.einsum("nji,nj->ni", rot, world)
+    np.testing.assert_allclose(env.privileged[:, :3] * 50.0, expected_body, rtol=1e-5, atol=1e-4)
+
+
+def test_privileged_imbalance_follows_each_randomised_draw(make_env):
+    """Randomised: each env's imbalance is its drawn buoyancy offset (the ratio kept under a mass draw)."""
+    cfg = dataclasses.replace(_cfg(randomisation=PlantRandomisation(enabled=True)), privileged_buoyancy_imbalance=True)
+    env = make_env(16, cfg)
+    np.testing.assert_allclose(env.plant_buoyancy_imbalance_n, env.plant_buoyancy_offset_n, atol=1e-6)
+    assert np.ptp(env.plant_buoyancy_imbalance_n) > 20.0  # +-10 % of ~500 N drawn across 16 envs
+
+
+def test_robust_configs_randomise_both_stages():
+    """apc32_robust / ppo_robust: the shipped recipes with the plant randomised in stage 1 and 2; APC's
+    teacher also sees the buoyancy imbalance; the smoke variants keep the randomisation."""
+    from apc_controller.learning.config import make_config, make_env_config
+
+    apc, ppo, smoke = make_config("apc32_robust"), make_config("ppo_robust"), make_config("apc32_robust_smoke")
+    for cfg in (apc, smoke):
+        for overrides in (cfg.stage1.env_overrides, cfg.stage2.env_overrides):
+            env_cfg = make_env_config(overrides)
+            env_cfg.validate()
+            assert env_cfg.plant_randomisation == PlantRandomisation(enabled=True)
+            assert env_cfg.privileged_buoyancy_imbalance
+    assert make_env_config(ppo.stage1.env_overrides).plant_randomisation.enabled
+    assert not make_env_config(ppo.stage1.env_overrides).privileged_buoyancy_imbalance
+    base = make_config("apc32")
+    assert apc.stage1.runner == base.stage1.runner and apc.stage2.student_channels == base.stage2.student_channels
+    assert apc.stage2.env_overrides["fault_probability"] == base.stage2.env_overrides["fault_probability"]
+    # the slower randomised env gets a shorter schedule with apc32's 60 / 40 split of the two phases
+    assert (apc.stage1.max_iterations, apc.stage1.final_phase_from_iteration, apc.stage2.max_iterations) == (
+        4000,
+        2400,
+        600,
+    )
+    assert apc.stage1.final_phase_env_overrides == base.stage1.final_phase_env_overrides

@@ -170,6 +170,12 @@ class BatchedAmphibiousEnv:
         self.plant_latency_substeps = np.full(n, variation.latency_substeps, dtype=np.int64)
         self.plant_buoyancy_offset_n = np.full(n, float(variation.buoyancy_offset_n))
         self.plant_model_scales = np.ones((n, 2))
+        # Net vertical force of buoyancy and weight against the nominal robot's, + = up [N] (world frame).
+        self.plant_buoyancy_imbalance_n = np.zeros(n)
+        nominal_weight = weight_n(self.model) / variation.mass_scale
+        self._nominal_net_buoyancy_n = (self.cfg.water.buoyancy_ratio - 1.0) * nominal_weight
+        if not self.cfg.water.enabled:
+            self._nominal_net_buoyancy_n = -nominal_weight
         if any(g != 1.0 for g in variation.thrust_gain):
             self.thrusters.set_gain(slice(None), np.asarray(variation.thrust_gain, float))
         # The physical commands sent, newest first: [:, d] is the one sent d policy steps ago.
@@ -250,11 +256,13 @@ class BatchedAmphibiousEnv:
     def _apply_plant(self, ids: np.ndarray) -> None:
         """Point envs ``ids`` at their model, buoyancy and FIFO taps (from the per-env plant arrays)."""
         for i in ids:
-            model, buoyancy, _ = self._variant(
+            model, buoyancy, weight = self._variant(
                 (float(self.plant_model_scales[i, 0]), float(self.plant_model_scales[i, 1]))
             )
             self._models[i] = model
             self._control[i, :, model_builder.BUOYANCY_ACTUATOR_INDEX] = buoyancy + self.plant_buoyancy_offset_n[i]
+            net = buoyancy + self.plant_buoyancy_offset_n[i] - weight
+            self.plant_buoyancy_imbalance_n[i] = net - self._nominal_net_buoyancy_n
         # Latency L = 4 k + m substeps: substep s runs the command sent k steps ago, or k + 1 for s < m.
         steps, substeps = np.divmod(self.plant_latency_substeps[ids], spec.POLICY_SUBSTEPS)
         self._fifo_delay[ids] = steps[:, None] + (np.arange(spec.POLICY_SUBSTEPS) < substeps[:, None])
@@ -307,6 +315,7 @@ class BatchedAmphibiousEnv:
     _PLANT_ARRAYS: dict[str, str] = {
         "latency_substeps": "plant_latency_substeps",
         "buoyancy_offset_n": "plant_buoyancy_offset_n",
+        "buoyancy_imbalance_n": "plant_buoyancy_imbalance_n",
         "model_scales": "plant_model_scales",
         "cmd_fifo_joint": "_cmd_fifo_joint",
         "cmd_fifo_thrust": "_cmd_fifo_thrust",
@@ -663,6 +672,17 @@ class BatchedAmphibiousEnv:
         rot = observation.quat_wxyz_to_rotmat(self.state[:, self._qpos][:, 3:7])
         return np.einsum("nji,nj->ni", rot, self.disturbance_force_world_n)
 
+    @property
+    def privileged_force_body_n(self) -> np.ndarray:
+        """The privileged force in each trunk's frame [N]: the disturbance, plus the plant's buoyancy
+        imbalance when ``EnvConfig.privileged_buoyancy_imbalance`` is on."""
+        if not self.cfg.privileged_buoyancy_imbalance:
+            return self.disturbance_force_body_n
+        world = self.disturbance_force_world_n.copy()
+        world[:, 2] += self.plant_buoyancy_imbalance_n
+        rot = observation.quat_wxyz_to_rotmat(self.state[:, self._qpos][:, 3:7])
+        return np.einsum("nji,nj->ni", rot, world)
+
     def _update_observation(self) -> None:
         self.readings = self.noisy_readings()
         r = self.readings
@@ -677,4 +697,4 @@ class BatchedAmphibiousEnv:
             r.thrust_feedback_n,
             out=self.obs,
         )
-        self.privileged[:] = observation.build_privileged(self.disturbance_force_body_n, self.thrusters.health)
+        self.privileged[:] = observation.build_privileged(self.privileged_force_body_n, self.thrusters.health)

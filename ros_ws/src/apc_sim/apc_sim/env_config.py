@@ -232,6 +232,11 @@ class EnvConfig:
     # objects become the dataclasses, with the keys given and the defaults for the rest).
     plant_variation: PlantVariation | None = None
     plant_randomisation: PlantRandomisation | None = None
+    # The privileged force also carries the plant's net buoyancy imbalance against the nominal robot
+    # (buoyancy offset, and the weight change of a mass scale), as a vertical world force: the teacher
+    # sees it, and the student and predictor learn to estimate it, like any steady push. Off = the
+    # external disturbance alone (the paper's privileged force).
+    privileged_buoyancy_imbalance: bool = False
 
     def __post_init__(self) -> None:
         for name, cls in (("plant_variation", PlantVariation), ("plant_randomisation", PlantRandomisation)):

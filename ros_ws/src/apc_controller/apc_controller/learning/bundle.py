@@ -62,6 +62,14 @@ class BundleError(ValueError):
     """A policy bundle is missing, foreign, tampered with, or incompatible with this code."""
 
 
+def is_estimator_only(bundle_dir: Path) -> bool:
+    """Whether the bundle in ``bundle_dir`` had its student trained under the allocation controller: it
+    is that controller's estimator (``apc_node controller:=allocation``), not a policy of its own."""
+    manifest = json.loads((Path(bundle_dir) / MANIFEST_FILE).read_text())
+    stage2 = (manifest.get("config") or {}).get("stage2") or {}
+    return stage2.get("acting_controller") == "allocation"
+
+
 def interface_signature() -> dict:
     """What a policy depends on in this code: observation layout, action scaling, history length, and
     the robot it acts on (nominal pose, thrust limits, where the thrusters point)."""

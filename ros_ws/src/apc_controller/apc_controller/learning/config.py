@@ -148,8 +148,8 @@ def _runner_cfg(latent_dim: int, policy_hidden: tuple[int, ...] = (32, 32)) -> d
 
 
 def make_config(name: str) -> TrainConfig:
-    """The named configuration: apc32 (default), apc16, apc64, ppo, apc32_wo_re, apc32_paper_student; suffix
-    _smoke for tests."""
+    """The named configuration: apc32 (default), apc16, apc64, ppo, apc32_wo_re, apc32_paper_student,
+    apc32_robust, ppo_robust (domain-randomised plant); suffix _smoke for tests."""
     smoke = name.endswith("_smoke")
     base = name[: -len("_smoke")] if smoke else name
     if base in ("apc16", "apc32", "apc64"):
@@ -172,6 +172,23 @@ def make_config(name: str) -> TrainConfig:
         cfg.stage1.runner = _runner_cfg(32)
         cfg.stage2.reconstruction = False
         cfg.stage2.gamma = 0.0
+    elif base in ("apc32_robust", "ppo_robust"):
+        # The same recipes on a randomised plant (PlantRandomisation's ranges: latency 0-40 ms, buoyancy
+        # +-10 % of the weight, mass +-10 %, thrust gain 0.7-1.1 per thruster, drag +-20 %), in both
+        # stages; APC's privileged force carries the buoyancy imbalance, so its latent encodes it.
+        cfg = make_config(base.removesuffix("_robust"))
+        cfg.name = name
+        robust = {"plant_randomisation": {"enabled": True}}
+        if cfg.kind == "apc":
+            robust["privileged_buoyancy_imbalance"] = True
+        cfg.stage1.env_overrides = {**cfg.stage1.env_overrides, **robust}
+        # A shorter schedule than apc32's, to fit about 100 minutes on 2 cores: 4000 iterations with
+        # the hold-station phase from 2400 (apc32's 60 / 40 split), and a 600-iteration student.
+        cfg.stage1.max_iterations, cfg.stage1.final_phase_from_iteration = 4000, 2400
+        cfg.stage1.wall_time_min = 82.0
+        if cfg.stage2 is not None:
+            cfg.stage2.env_overrides = {**cfg.stage2.env_overrides, **robust}
+            cfg.stage2.max_iterations = 600
     else:
         raise ValueError(
             f"unknown training configuration {name!r}; known: {', '.join(KNOWN_CONFIGS)} (each also with _smoke)"
@@ -180,7 +197,7 @@ def make_config(name: str) -> TrainConfig:
         cfg.stage1 = copy.deepcopy(cfg.stage1)
         cfg.stage1.num_envs, cfg.stage1.max_iterations, cfg.stage1.chunk_iterations = 16, 3, 1
         cfg.stage1.runner["num_steps_per_env"] = 8
-        cfg.stage1.env_overrides = {"episode_length_s": 2.0}
+        cfg.stage1.env_overrides = {**cfg.stage1.env_overrides, "episode_length_s": 2.0}
         if cfg.stage2 is not None:
             cfg.stage2.num_envs, cfg.stage2.max_iterations, cfg.stage2.steps_per_iteration = 16, 3, 8
             cfg.stage2.env_overrides = {**cfg.stage2.env_overrides, "episode_length_s": 2.0}
@@ -244,4 +261,4 @@ def apply_override(cfg: TrainConfig, assignment: str) -> None:
         setattr(stage, parts[1], value)
 
 
-KNOWN_CONFIGS = ("apc32", "apc16", "apc64", "ppo", "apc32_wo_re", "apc32_paper_student")
+KNOWN_CONFIGS = ("apc32", "apc16", "apc64", "ppo", "apc32_wo_re", "apc32_paper_student", "apc32_robust", "ppo_robust")
