@@ -56,10 +56,25 @@ def _mean_vx(probe: Probe, t0: float, t1: float) -> float:
     return float(np.mean([m.twist.twist.linear.x for m in odom]))
 
 
+UNKNOWN_NODE = "_NODE_NAME_UNKNOWN_"
+
+
 def _endpoints(node, topic: str) -> list[tuple[str, str]]:
     """(namespace, node name) of every publisher and subscription on ``topic``."""
     infos = node.get_publishers_info_by_topic(topic) + node.get_subscriptions_info_by_topic(topic)
     return [(info.node_namespace, info.node_name) for info in infos]
+
+
+def _named_endpoints(node, topic: str) -> list[tuple[str, str]] | None:
+    """The endpoints of ``topic`` once at least two nodes hold it and every owner is known.
+
+    Fast DDS discovers an endpoint before the graph message that names its node; until that arrives
+    the endpoint reads ``_NODE_NAME_UNKNOWN_``, which is discovery lag, not a node outside the stack.
+    """
+    endpoints = _endpoints(node, topic)
+    if any(name == UNKNOWN_NODE for _, name in endpoints) or len({name for _, name in endpoints}) < 2:
+        return None
+    return endpoints
 
 
 def test_names_resolve_in_a_namespace():
@@ -105,7 +120,7 @@ def test_two_stacks_in_one_graph_do_not_cross_talk(stack, trained_bundle):
             for name in (names.ODOM, names.JOINT_STATES, names.ACTUATOR_CMD, names.CMD_VEL):
                 topic = names.qualify(name, ns)
                 endpoints = wait_for(
-                    lambda t=topic: (e := _endpoints(probe.node, t)) and len({n for _, n in e}) >= 2 and e,
+                    lambda t=topic: _named_endpoints(probe.node, t),
                     timeout=60,
                     what=f"the endpoints of {topic}",
                 )
