@@ -24,6 +24,8 @@
 #   APC_VENV_ROOT         where keyed venvs live (default: $HOME/.cache/apc-venvs)
 #   APC_SETUP_CHECK_ONLY  1: run the prerequisite checks only, then exit
 #   APC_FORCE_BUILD       1: rebuild ros_ws even if the stamp matches
+#   APC_REQUIREMENTS      the pinned requirements to install instead of requirements.lock (e.g.
+#                         requirements-robot.txt: the controller-only install, no torch or MuJoCo)
 
 # Sourced? Run in a child bash so `set -e` and our variables do not leak into the caller.
 if [[ "${BASH_SOURCE[0]}" != "$0" ]]; then
@@ -36,7 +38,7 @@ set -euo pipefail
 _here="${BASH_SOURCE[0]%/*}"
 [[ "$_here" == "${BASH_SOURCE[0]}" ]] && _here=.
 REPO="$(cd "$_here/.." && pwd)"
-LOCK="$REPO/requirements.lock"
+LOCK="${APC_REQUIREMENTS:-$REPO/requirements.lock}"
 
 say() { printf '[setup] %s\n' "$*"; }
 die() { printf '[setup] ERROR: %s\n' "$*" >&2; exit 1; }
@@ -119,7 +121,7 @@ did_work=0
 # ---------------------------------------------------------------------------------------------
 # 2. Keyed venv outside the clone.
 # ---------------------------------------------------------------------------------------------
-[[ -f "$LOCK" ]] || die "requirements.lock not found at $LOCK"
+[[ -f "$LOCK" ]] || die "requirements file not found: $LOCK"
 lock_hash="$(sha256sum "$LOCK" | cut -c1-16)"
 VENV_ROOT="${APC_VENV_ROOT:-$HOME/.cache/apc-venvs}"
 VENV="$VENV_ROOT/${lock_hash}-py${PYVER}"
@@ -136,7 +138,7 @@ if [[ ! -f "$STAMP" ]]; then
     fi
     say "creating venv $VENV from $PY"
     "$PY" -m venv "$VENV"
-    say "installing requirements.lock (a few minutes from a cold pip cache; torch is large)"
+    say "installing ${LOCK##*/} (a few minutes from a cold pip cache; torch is large)"
     "$VENV/bin/python" -m pip install --disable-pip-version-check -q -r "$LOCK"
     printf 'lock_sha256=%s\npython=%s\ndate=%s\n' "$(sha256sum "$LOCK" | cut -d' ' -f1)" "$PY" "$(date -u +%FT%TZ)" >"$STAMP"
 fi

@@ -65,7 +65,7 @@ def main() -> int:
     decoded: dict[str, list] = {"teacher": [], "student": [], "true": []}
     with torch.no_grad():
         for _ in range(args.steps):
-            window = history.push(actor.normalised_observation(obs), dones)
+            window = torch.from_numpy(history.push(actor.normalised_observation(obs), dones))
             decoded["teacher"].append(predictor(actor.latent(obs)).numpy())
             decoded["student"].append(predictor(student(window)).numpy())
             decoded["true"].append(obs["privileged"].numpy())

@@ -16,6 +16,18 @@ def _vec(x, y, z):
     return Vector3(x=x, y=y, z=z)
 
 
+def _point(x, y, z):
+    from geometry_msgs.msg import Point
+
+    return Point(x=x, y=y, z=z)
+
+
+def _quat(w, x, y, z):
+    from geometry_msgs.msg import Quaternion
+
+    return Quaternion(w=w, x=x, y=y, z=z)
+
+
 def _header(frame):
     from builtin_interfaces.msg import Time
     from std_msgs.msg import Header
@@ -45,6 +57,8 @@ def _samples():
             disturbance_force_n=_vec(-10.0, 0.5, 0.0),
             thruster_health=[1.0, 1.0, 0.25, 1.0],
             disturbance_force_body_n=_vec(0.5, 10.0, -0.0),
+            base_position_m=_point(1.25, -3.5, 2.0),
+            base_orientation=_quat(0.9, 0.1, -0.2, 0.3),
         ),
         InjectFault.Request(thruster_index=3, health=0.3),
         InjectFault.Response(success=True, message='thruster 3 (RR) health set to 0.30'),

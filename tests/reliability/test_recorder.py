@@ -553,8 +553,9 @@ def test_schemas_keep_the_comments_of_the_msg_files(tmp_path, monkeypatch):
     for msgtype, text in schemas.items():
         generated, _ = typestore.generate_msgdef(msgtype, ros_version=2)
         own = bags._msg_file(msgtype).read_text()
-        comments = [line for line in own.splitlines() if line.lstrip().startswith("#")]
-        assert comments and comments[0] in text, f"{msgtype}: its .msg comments are not in the schema"
+        # the type's own .msg text, comments and all, comes first (MarkerArray's has no comment)
+        assert text.startswith(own.rstrip("\n") + "\n"), f"{msgtype}: its .msg text does not open the schema"
+        assert "#" in text, f"{msgtype}: no comment of its .msg files is in the schema"
         assert text.count("\nMSG: ") == generated.count("\nMSG: ")  # every dependency, once
         assert get_types_from_msg(text, msgtype) == get_types_from_msg(generated, msgtype), msgtype
     assert "# This is a message to hold data from an IMU" in schemas["sensor_msgs/msg/Imu"]

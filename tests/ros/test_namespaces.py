@@ -13,7 +13,6 @@ from ._util import require_sourced_env, wait_for
 
 require_sourced_env()  # before the ROS imports below
 
-import signal
 import threading
 
 import numpy as np
@@ -28,6 +27,7 @@ from std_srvs.srv import Trigger
 from apc_common import names
 
 from ._probe import Probe
+from ._runs import stop_recorder
 
 NAMESPACES = ("/robot1", "/robot2")
 #: As in test_behaviour: the probe's wall-clock cmd_vel must not time out while a loaded machine starves it.
@@ -204,8 +204,7 @@ def test_recorder_in_a_namespace_records_that_namespace(stack, tmp_path):
             recorder.wait_for_line(rf"first message on {names.qualify(name, '/robot1')}$", timeout=90)
         recorder.wait_for_line(r"first message on /diagnostics$", timeout=30)
         recorder.wait_for_line(r"first message on /robot1/cmd_vel$", timeout=30)
-        recorder.send_signal(signal.SIGINT)
-        assert recorder.wait(timeout=30) == 0, recorder.output
+        stop_recorder(recorder)
     finally:
         stop.set()
         thread.join(2.0)
@@ -228,29 +227,12 @@ def test_run_mission_in_a_namespace(trained_bundle, tmp_path):
     """scripts/run_mission.py --namespace /robot1: the whole stack and the driver in /robot1, the bag
     holds /robot1's topics, and the report reads them."""
     import json
-    import subprocess
-    import sys
 
     from apc_controller.bags import read_bag
 
-    from ._util import REPO_ROOT, node_env
+    from ._runs import run_short_mission
 
-    mission = tmp_path / "short.json"
-    mission.write_text(json.dumps({"description": "forward", "duration_s": 2.0, "commands": [[0.0, [0.5, 0, 0, 0]]]}))
-    out = tmp_path / "run"
-    result = subprocess.run(
-        [
-            sys.executable,
-            str(REPO_ROOT / "scripts" / "run_mission.py"),
-            *("--policy", str(trained_bundle), "--mission", str(mission), "--out", str(out)),
-            *("--namespace", "/robot1"),
-        ],
-        env=node_env(),
-        cwd=REPO_ROOT,
-        capture_output=True,
-        text=True,
-        timeout=600,
-    )
+    result, out = run_short_mission(tmp_path, trained_bundle, "--namespace", "/robot1", timeout=600)
     assert result.returncode == 0, result.stdout[-3000:] + result.stderr[-3000:]
     topics = {topic for topic, _, _ in read_bag(out / "bag")}
     assert {"/robot1/odom", "/robot1/cmd_vel", "/robot1/apc/actuator_cmd"} <= topics, topics

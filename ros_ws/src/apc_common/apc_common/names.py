@@ -2,9 +2,11 @@
 
 Every name is relative (``odom``, ``sim/reset``), so a node started with ``--ros-args -r __ns:=/robot1``
 uses ``/robot1/odom``, and remapping rules apply as usual; without a namespace they resolve to
-``/odom`` and so on. Two names stay absolute by ROS convention: ``/clock`` (ROS time; two simulators
-in one graph each get their own by remapping, e.g. ``-r /clock:=/robot1/clock``) and ``/diagnostics``
-(what the diagnostics aggregator reads; the statuses carry the node's fully qualified name).
+``/odom`` and so on. Four names stay absolute by ROS convention: ``/clock`` (ROS time; two simulators
+in one graph each get their own by remapping, e.g. ``-r /clock:=/robot1/clock``), ``/diagnostics``
+(what the diagnostics aggregator reads; the statuses carry the node's fully qualified name), and
+``/tf`` and ``/tf_static`` (the one frame tree of the graph that RViz and Foxglove read; two robots'
+frames differ by the nodes' ``frame_prefix`` parameter, e.g. ``robot1/base_link``).
 """
 
 from __future__ import annotations
@@ -16,6 +18,12 @@ IMU = "imu"
 ODOM = "odom"
 THRUST_FEEDBACK = "thrust_feedback"
 JOINT_STATES = "joint_states"
+# The frame tree and the robot description (sim_node), and the visualisation markers.
+TF = "/tf"
+TF_STATIC = "/tf_static"
+ROBOT_DESCRIPTION = "robot_description"
+SIM_MARKERS = "sim/markers"
+APC_MARKERS = "apc/markers"
 # Topics published by apc_node.
 ACTUATOR_CMD = "apc/actuator_cmd"
 DISTURBANCE_ESTIMATE = "apc/disturbance_estimate"
@@ -53,6 +61,12 @@ RECORDED_TOPICS: dict[str, str] = {
     DISTURBANCE_ESTIMATE: "apc_msgs/msg/DisturbanceEstimate",
     CMD_VEL: "geometry_msgs/msg/Twist",
     DIAGNOSTICS: "diagnostic_msgs/msg/DiagnosticArray",
+    TF: "tf2_msgs/msg/TFMessage",
+    TF_STATIC: "tf2_msgs/msg/TFMessage",
+    ROBOT_DESCRIPTION: "std_msgs/msg/String",
+    SIM_MARKERS: "visualization_msgs/msg/MarkerArray",
+    APC_MARKERS: "visualization_msgs/msg/MarkerArray",
+    PATH_FOLLOWER_CROSS_TRACK: "std_msgs/msg/Float64",
 }
 
 

@@ -37,10 +37,12 @@ from rclpy.node import Node
 from rclpy.qos import QoSHistoryPolicy, QoSProfile, QoSReliabilityPolicy, qos_profile_sensor_data
 from sensor_msgs.msg import Imu, JointState
 from std_srvs.srv import Trigger
+from visualization_msgs.msg import MarkerArray
 
-from apc_common import names
+from apc_common import markers, names
 from apc_common import robot_spec as spec
 from apc_common import ros_conversions as conv
+from apc_common.frames import check_frame_prefix
 from apc_common.node_runtime import (
     EXECUTOR_PARAMETER,
     STREAM_QOS,
@@ -91,6 +93,13 @@ PARAMETERS: tuple[Parameter, ...] = (
         read_only=True,
     ),
     Parameter(
+        "backend",
+        "torch",
+        "'torch': run policy_path's networks with torch; 'onnxruntime': run its ONNX export "
+        "(controller.onnx, from scripts/export_onnx.py) with onnxruntime, without importing torch",
+        read_only=True,
+    ),
+    Parameter(
         "controller",
         "policy",
         "'policy': policy_path's policy acts; 'allocation': the model-based velocity loop + thrust allocation "
@@ -137,12 +146,20 @@ PARAMETERS: tuple[Parameter, ...] = (
     ),
     Parameter("estimate_frame", spec.ODOM_FRAME, "frame of the published disturbance force: 'odom' or 'base_link'"),
     Parameter(
+        "frame_prefix", "", "put before every frame id the node publishes ('robot1/' -> robot1/odom)", read_only=True
+    ),
+    Parameter(
         "hardware_id",
         "apc_controller",
         "hardware_id of the /diagnostics status: which robot this controller drives",
         read_only=True,
     ),
-    Parameter("torch_threads", 1, "torch intra-op threads (1 is fastest for a batch of one)", read_only=True),
+    Parameter(
+        "torch_threads",
+        1,
+        "intra-op threads of torch or onnxruntime (1 is fastest for a batch of one)",
+        read_only=True,
+    ),
     EXECUTOR_PARAMETER,
 )
 
@@ -170,26 +187,40 @@ class ApcNode(Node):
         self.controller_kind = g("controller").value
         if self.controller_kind not in ("policy", "allocation"):
             raise ValueError(f"parameter controller must be 'policy' or 'allocation', got {self.controller_kind!r}")
+        self.backend = g("backend").value
+        if self.backend not in ("torch", "onnxruntime"):
+            raise ValueError(f"parameter backend must be 'torch' or 'onnxruntime', got {self.backend!r}")
+        if self.backend == "onnxruntime" and self.controller_kind != "policy":
+            raise ValueError("parameter backend 'onnxruntime' runs controller 'policy' only")
         if g("estimate_frame").value not in (spec.ODOM_FRAME, spec.BASE_FRAME):
             raise ValueError(
                 f"parameter estimate_frame must be 'odom' or 'base_link', got {g('estimate_frame').value!r}"
             )
 
-        import torch  # here, not at import: the node's start-up error messages come first
-
         from apc_controller.controller_step import ControllerStep
-        from apc_controller.learning.bundle import PolicyBundle  # raises BundleError for bad bundles
 
-        torch.set_num_threads(max(1, int(g("torch_threads").value)))
         self.policy_path = g("policy_path" if self.controller_kind == "policy" else "estimator_path").value
-        self.bundle = PolicyBundle(Path(self.policy_path))
+        threads = max(1, int(g("torch_threads").value))
+        # Both raise BundleError for a bad bundle (or export). The imports are here, not at module import:
+        # the start-up error messages come first, and the onnxruntime backend never imports torch.
+        if self.backend == "onnxruntime":
+            from apc_controller.deploy.onnx_policy import OnnxPolicy
+
+            self.bundle = OnnxPolicy(Path(self.policy_path), intra_op_threads=threads)
+        else:
+            import torch
+
+            from apc_controller.learning.bundle import PolicyBundle
+
+            torch.set_num_threads(threads)
+            self.bundle = PolicyBundle(Path(self.policy_path))
         policy = self.bundle
         if self.controller_kind == "allocation":
             from apc_controller.allocation.controller import AllocationPolicy
 
             policy = AllocationPolicy(estimator=self.bundle)  # ValueError for a bundle without a predictor
         self.controller = ControllerStep(policy, 1)
-        self.has_estimate = self.bundle.predictor is not None
+        self.has_estimate = self.bundle.has_predictor
 
         # State.
         self.sensors: dict[str, dict] = {}  # name -> {"stamp": ns, "arrival": node-clock ns, values...}
@@ -228,6 +259,12 @@ class ApcNode(Node):
         sensor = qos_profile_sensor_data
         self.pub_cmd = self.create_publisher(ActuatorCommand, names.ACTUATOR_CMD, STREAM_QOS)
         self.pub_est = self.create_publisher(DisturbanceEstimate, names.DISTURBANCE_ESTIMATE, STREAM_QOS)
+        # The estimated force as an arrow at the base, for viewers (sim_node draws the true one).
+        self.frame_prefix = check_frame_prefix(g("frame_prefix").value)
+        self.pub_markers = self.create_publisher(MarkerArray, names.APC_MARKERS, STREAM_QOS)
+        self._estimate_arrow = markers.ArrowMarkers(
+            [(markers.NS_DISTURBANCE_ESTIMATE, self.frame_prefix + spec.BASE_FRAME)]
+        )
         self.pub_diag = self.create_publisher(DiagnosticArray, names.DIAGNOSTICS, 10)
         # cmd_vel is read once per control step from a subscription of a helper node that no executor
         # spins (CommandReader): a flood on it then costs only what is read, and cannot queue up
@@ -247,8 +284,8 @@ class ApcNode(Node):
         self.create_timer(1.0, self._publish_diagnostics, clock=Clock(clock_type=ClockType.STEADY_TIME))
 
         self.get_logger().info(
-            f"apc_node started: controller {self.controller_kind}, policy {self.policy_path} (kind "
-            f"{self.bundle.kind}, latent "
+            f"apc_node started: controller {self.controller_kind}, backend {self.backend}, policy "
+            f"{self.policy_path} (kind {self.bundle.kind}, latent "
             f"{self.bundle.latent_dim}, estimate {'on' if self.has_estimate else 'off'}), trigger={self.trigger}, "
             f"use_sim_time={g('use_sim_time').value}"
         )
@@ -468,7 +505,7 @@ class ApcNode(Node):
     def _publish_command(self, stamp_ns: int, joint_targets, thrusts) -> None:
         msg = ActuatorCommand()
         msg.header.stamp = conv.ns_to_time(stamp_ns)
-        msg.header.frame_id = spec.BASE_FRAME
+        msg.header.frame_id = self.frame_prefix + spec.BASE_FRAME
         msg.joint_position_targets_rad = np.asarray(joint_targets, float).tolist()
         msg.thrusts_n = np.asarray(thrusts, float).tolist()
         self._cached_cmd = msg
@@ -487,11 +524,13 @@ class ApcNode(Node):
         else:
             frame = spec.ODOM_FRAME
             msg.force_n = conv.vector3(conv.body_to_world(quat_wxyz, force_body))
-        msg.header.frame_id = frame
+        msg.header.frame_id = self.frame_prefix + frame
         msg.thruster_health = np.asarray(out.thruster_health[0], float).tolist()
         if out.latent is not None:
             msg.latent = np.asarray(out.latent[0], np.float32).tolist()
         self.pub_est.publish(msg)
+        arrow = markers.force_arrow_points(force_body)[None]
+        self.pub_markers.publish(self._estimate_arrow.update(msg.header.stamp, arrow))
 
     # ------------------------------------------------------------------------------------------
     def _publish_diagnostics(self) -> None:
@@ -543,6 +582,7 @@ class ApcNode(Node):
             "policy_path": self.policy_path,
             "policy_kind": str(self.bundle.kind),
             "controller": self.controller_kind,
+            "backend": self.backend,
             "steps_in_window": str(window["steps"]),
             "compute_p50_ms": pct(compute, 50),
             "compute_p99_ms": pct(compute, 99),
@@ -570,7 +610,7 @@ class ApcNode(Node):
 
 def main(args: list[str] | None = None) -> int:
     """``ros2 run apc_controller apc_node``."""
-    from apc_controller.learning.bundle import BundleError
+    from apc_controller.learning.manifest import BundleError
 
     return run_node("apc_node", ApcNode, startup_errors=(BundleError,), args=args)
 

@@ -18,10 +18,21 @@ from apc_common import robot_spec as spec
 from apc_common.observation import Proprioception, build_observation
 
 
-class PolicyStepper(Protocol):
-    """What a loaded policy's controller provides (:class:`~apc_controller.learning.bundle.BundleController`)."""
+@dataclass
+class PolicyOutput:
+    """One controller step's output: actions plus, when the bundle has them, latent and predictions."""
 
-    def step(self, obs: np.ndarray, *privileged: np.ndarray):  # -> PolicyOutput
+    actions: np.ndarray  # (N, 16) policy units (see robot_spec.action_to_commands)
+    latent: np.ndarray | None  # (N, latent_dim) the student's z'
+    disturbance_force_body_n: np.ndarray | None  # (N, 3) predicted, body frame
+    thruster_health: np.ndarray | None  # (N, 4) predicted, clipped to [0, 1]
+
+
+class PolicyStepper(Protocol):
+    """What a loaded policy's controller provides (:class:`~apc_controller.learning.bundle.BundleController`,
+    :class:`~apc_controller.deploy.onnx_policy.OnnxController`)."""
+
+    def step(self, obs: np.ndarray, *privileged: np.ndarray) -> PolicyOutput:
         """Actions (N, 16) and estimates for observations (N, 57)."""
 
     def reset(self, env_mask: np.ndarray | None = None) -> None:
@@ -44,8 +55,9 @@ class StepResult:
 class ControllerStep:
     """The deployed control step for ``num_envs`` robots (1 on a robot, many in the evaluation).
 
-    ``policy`` is a loaded :class:`~apc_controller.learning.bundle.PolicyBundle` (or anything with a
-    ``controller(num_envs)`` method returning a :class:`PolicyStepper`).
+    ``policy`` is a loaded :class:`~apc_controller.learning.bundle.PolicyBundle`, its ONNX export
+    (:class:`~apc_controller.deploy.onnx_policy.OnnxPolicy`), or anything with a ``controller(num_envs)``
+    method returning a :class:`PolicyStepper`.
     """
 
     def __init__(self, policy, num_envs: int = 1) -> None:

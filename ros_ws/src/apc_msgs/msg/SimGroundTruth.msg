@@ -9,3 +9,9 @@ float64[] thruster_health
 
 # The same true disturbance force [N] expressed in base_link.
 geometry_msgs/Vector3 disturbance_force_body_n
+
+# True base pose at the stamped tick, in the world/odom frame (header.frame_id): the position [m] of
+# the trunk centre (the origin of base_link) and the orientation of base_link. odom's pose is the
+# robot's own estimate of it (in this simulator, which adds no pose noise, the same values).
+geometry_msgs/Point base_position_m
+geometry_msgs/Quaternion base_orientation

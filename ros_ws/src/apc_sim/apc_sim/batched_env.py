@@ -636,6 +636,11 @@ class BatchedAmphibiousEnv:
         self.commands[env_ids] = commands
         self._update_observation()
 
+    @property
+    def qpos(self) -> np.ndarray:
+        """The configuration of every env (num_envs, nq): trunk position and quaternion, joint angles (a view)."""
+        return self.state[:, self._qpos]
+
     def true_readings(self) -> Readings:
         """Noise-free sensor values of all envs."""
         qpos, qvel = self.state[:, self._qpos], self.state[:, self._qvel]

@@ -5,8 +5,10 @@ of the training env, never resetting by itself). Topics, services and parameters
 
 Per 50 Hz tick k (sim time k * 0.02 s) it publishes, in this order and all stamped k * 0.02 s:
 ``/clock``, ``sim/ground_truth``, ``imu``, ``odom``, ``thrust_feedback`` and ``joint_states``
-(last, so a controller that ticks on it has the rest of the tick). The names are relative
-(apc_common.names): ``--ros-args -r __ns:=/robot1`` moves them and the services under ``/robot1``.
+(last, so a controller that ticks on it has the rest of the tick), then ``/tf`` and ``sim/markers``
+for viewers (apc_sim.visualization; ``robot_description`` and ``/tf_static`` once, latched). The names
+are relative (apc_common.names): ``--ros-args -r __ns:=/robot1`` moves them and the services under
+``/robot1``; ``frame_prefix`` keeps two robots' frames apart on the global ``/tf``.
 
 Modes (parameter ``mode``):
   lockstep  publish tick k, wait for the ActuatorCommand stamped k (a later stamp, or a zero stamp,
@@ -43,6 +45,7 @@ from std_srvs.srv import Trigger
 from apc_common import names
 from apc_common import robot_spec as spec
 from apc_common import ros_conversions as conv
+from apc_common.frames import check_frame_prefix
 from apc_common.node_runtime import (
     EXECUTOR_PARAMETER,
     STREAM_QOS,
@@ -65,6 +68,7 @@ from apc_sim.simulator import (
     load_scenario,
     make_sim_env_config,
 )
+from apc_sim.visualization import VisualizationPublisher
 
 #: /clock as rosgraph expects it (reliable, depth 1 would drop nothing on localhost either).
 CLOCK_QOS = QoSProfile(
@@ -145,6 +149,15 @@ PARAMETERS: tuple[Parameter, ...] = (
     Parameter("scenario_file", "", "YAML/JSON scenario (Scenario.from_dict keys); '' = none", read_only=True),
     Parameter("water_enabled", True, "water (fluid forces, buoyancy); false = land with a floor", read_only=True),
     Parameter("publish_ground_truth", True, "publish sim/ground_truth"),
+    Parameter("publish_tf", True, "publish /tf every tick (odom -> base_link and every leg joint)"),
+    Parameter("publish_markers", True, "publish sim/markers every tick (thrust and true disturbance arrows)"),
+    Parameter(
+        "frame_prefix",
+        "",
+        "put before every frame id the node publishes ('robot1/' -> robot1/base_link), so that two robots' "
+        "frames differ on /tf",
+        read_only=True,
+    ),
     Parameter(
         "hardware_id",
         "apc_sim",
@@ -228,6 +241,8 @@ class SimNode(Node):
                 "watchdog_timeout_s",
                 "lockstep_wait_for_first_command",
                 "publish_ground_truth",
+                "publish_tf",
+                "publish_markers",
             )
         }
 
@@ -281,6 +296,8 @@ class SimNode(Node):
         self.create_service(InjectFault, names.SIM_INJECT_FAULT, self._on_inject_fault)
         self.create_service(SetDisturbance, names.SIM_SET_DISTURBANCE, self._on_set_disturbance)
         self.add_on_set_parameters_callback(self._on_set_parameters)
+        self.frame_prefix = check_frame_prefix(g("frame_prefix").value)
+        self.visualization = VisualizationPublisher(self, self.sim, self.frame_prefix)
         self._init_messages()
 
         self.get_logger().info(
@@ -330,17 +347,18 @@ class SimNode(Node):
         noise = self.sim.noise
         self._msg_clock = ClockMsg()
         self._msg_joints = JointState()
-        self._msg_joints.header.frame_id = spec.BASE_FRAME
+        prefix = self.frame_prefix
+        self._msg_joints.header.frame_id = prefix + spec.BASE_FRAME
         self._msg_joints.name = list(spec.JOINT_NAMES)
         self._msg_imu = Imu()
-        self._msg_imu.header.frame_id = spec.IMU_FRAME
+        self._msg_imu.header.frame_id = prefix + spec.IMU_FRAME
         self._msg_odom = Odometry()
-        self._msg_odom.header.frame_id = spec.ODOM_FRAME
-        self._msg_odom.child_frame_id = spec.BASE_FRAME
+        self._msg_odom.header.frame_id = prefix + spec.ODOM_FRAME
+        self._msg_odom.child_frame_id = prefix + spec.BASE_FRAME
         self._msg_thrust = ThrustFeedback()
-        self._msg_thrust.header.frame_id = spec.BASE_FRAME
+        self._msg_thrust.header.frame_id = prefix + spec.BASE_FRAME
         self._msg_truth = SimGroundTruth()
-        self._msg_truth.header.frame_id = spec.ODOM_FRAME
+        self._msg_truth.header.frame_id = prefix + spec.ODOM_FRAME
         self._noise_covariances(noise)
 
     def _noise_covariances(self, noise) -> None:
@@ -364,12 +382,15 @@ class SimNode(Node):
         self._msg_clock.clock = stamp
         self.pub_clock.publish(self._msg_clock)
 
+        truth = None  # computed once a tick, for sim/ground_truth and the markers
         if self._p["publish_ground_truth"]:
             truth, t = self.sim.ground_truth(), self._msg_truth
             t.header.stamp = stamp
             t.disturbance_force_n = conv.vector3(truth.disturbance_force_world_n)
             t.disturbance_force_body_n = conv.vector3(truth.disturbance_force_body_n)
             t.thruster_health = truth.thruster_health.tolist()
+            t.base_position_m.x, t.base_position_m.y, t.base_position_m.z = (float(v) for v in truth.base_position_m)
+            t.base_orientation = conv.quat_wxyz_to_msg(truth.base_quat_wxyz)
             self.pub_truth.publish(t)
 
         imu = self._msg_imu
@@ -399,6 +420,11 @@ class SimNode(Node):
         joints.velocity = r.joint_vel_radps.tolist()
         joints.effort = r.joint_torque_nm.tolist()
         self.pub_joints.publish(joints)  # last: a controller ticking on it has the whole tick
+        # For viewers only: after joint_states, so the controller computes while these are built.
+        if self._p["publish_tf"]:
+            self.visualization.publish_tf(stamp)
+        if self._p["publish_markers"]:
+            self.visualization.publish_markers(stamp, truth)
 
     # ------------------------------------------------------------------------------------------
     # Commands, watchdog, stepping

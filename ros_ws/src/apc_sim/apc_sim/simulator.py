@@ -13,6 +13,7 @@ import math
 from dataclasses import dataclass
 from pathlib import Path
 
+import mujoco
 import numpy as np
 
 from apc_common import robot_spec as spec
@@ -99,6 +100,8 @@ class GroundTruth:
     disturbance_force_world_n: np.ndarray  # (3,) odom frame
     disturbance_force_body_n: np.ndarray  # (3,) base_link frame
     thruster_health: np.ndarray  # (4,) 1 healthy, 0 failed
+    base_position_m: np.ndarray  # (3,) trunk centre, odom frame
+    base_quat_wxyz: np.ndarray  # (4,) base_link orientation in odom
 
 
 class Simulator:
@@ -136,13 +139,32 @@ class Simulator:
         r = self._env.readings
         return Readings(**{name: np.array(getattr(r, name)[0]) for name in r.__dataclass_fields__})
 
-    def ground_truth(self) -> GroundTruth:
-        """The disturbance force and thruster health of the current tick."""
+    @property
+    def model(self) -> mujoco.MjModel:
+        """The compiled MuJoCo model the physics runs (the robot description is read from it)."""
+        return self._env.model
+
+    def qpos(self) -> np.ndarray:
+        """The true configuration of the current tick (the model's qpos: trunk position and quaternion in
+        odom, then the joint angles in robot_spec.JOINT_NAMES order), noise-free."""
+        return self._env.qpos[0].copy()
+
+    def thrusts(self) -> tuple[np.ndarray, np.ndarray]:
+        """(commanded, delivered) thrusts [N] of the current tick, FL, FR, RL, RR: the command as applied
+        (clamped, after the watchdog), and the force each thruster produces (rotor lag, health, gain)."""
         env = self._env
+        return env.thrust_cmd_n[0].copy(), env.thrusters.produced_n[0]
+
+    def ground_truth(self) -> GroundTruth:
+        """The disturbance force, thruster health and base pose of the current tick."""
+        env = self._env
+        qpos = env.qpos[0]
         return GroundTruth(
             env.disturbance_force_world_n[0].copy(),
             env.disturbance_force_body_n[0].copy(),
             env.thrusters.health[0].copy(),
+            qpos[:3].copy(),
+            qpos[3:7].copy(),
         )
 
     # ------------------------------------------------------------------------------------------

@@ -74,6 +74,11 @@ class ThrusterBank:
                 out[:, step] *= self.gain
 
     @property
+    def produced_n(self) -> np.ndarray:
+        """The force each thruster produces now [N]: its rotor's thrust with health and gain applied."""
+        return self.rotor_thrust_n * self.health * self.gain
+
+    @property
     def feedback_n(self) -> np.ndarray:
         """What the ESCs report: the thrust a healthy, nominal-gain rotor at the current speed gives [N]."""
         return self.rotor_thrust_n

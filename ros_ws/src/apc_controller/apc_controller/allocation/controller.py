@@ -18,7 +18,7 @@ from apc_common import robot_spec as spec
 from apc_common.observation import split_privileged, unscaled_blocks
 from apc_controller.allocation.allocator import AllocatorConfig, ThrustAllocator
 from apc_controller.allocation.velocity_loop import BodyVelocityLoop, VelocityLoopConfig
-from apc_controller.learning.bundle import PolicyOutput
+from apc_controller.controller_step import PolicyOutput
 
 
 @dataclass
@@ -31,6 +31,10 @@ class AllocationConfig:
     def to_dict(self) -> dict:
         """Plain data for reports."""
         return asdict(self)
+
+
+#: The shipped bundle whose student and predictor feed the allocation controller (trained under it).
+ESTIMATOR_BUNDLE = "apc32_allocation"
 
 
 class AllocationPolicy:

@@ -9,9 +9,7 @@ architecture, or whose observation layout differs from this code's.
 
 from __future__ import annotations
 
-import hashlib
 import json
-import reprlib
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -22,15 +20,27 @@ from safetensors.torch import load_file, save_file
 from tensordict import TensorDict
 
 from apc_common import robot_spec as spec
-from apc_common.observation import HISTORY_LENGTH, OBS_BLOCKS, OBS_DIM, PRIVILEGED_DIM, split_privileged
+from apc_common.observation import OBS_DIM, PRIVILEGED_DIM, split_privileged
+from apc_controller.controller_step import PolicyOutput
 from apc_controller.fault_latch import FaultLatch
 from apc_controller.learning.history import ObservationHistory
+
+# The torch-free part of the bundle format (files, hashes, interface) lives in manifest.py; its names
+# stay importable from here.
+from apc_controller.learning.manifest import (  # noqa: F401
+    BUNDLE_FORMAT,
+    MANIFEST_FILE,
+    WEIGHTS_FILE,
+    BundleError,
+    file_sha256,
+    interface_differences,
+    interface_signature,
+    is_estimator_only,
+    read_verified_manifest,
+)
+from apc_controller.learning.manifest import field_error as _field_error
+from apc_controller.learning.manifest import required_field as _required
 from apc_controller.learning.models import APCActor, Predictor, StudentEncoder
-
-BUNDLE_FORMAT = "apc-policy-bundle/1"
-WEIGHTS_FILE = "weights.safetensors"
-MANIFEST_FILE = "manifest.json"
-
 
 #: The policy kinds a manifest may declare: "apc" (student encoder and predictor, latent_dim > 0) and
 #: "ppo" (the domain-randomisation baseline: no latent, no student, no predictor).
@@ -53,74 +63,9 @@ DISTRIBUTIONS = ("GaussianDistribution", "HeteroscedasticGaussianDistribution", 
 #: Bound on latent and layer sizes (the student's own bound): a damaged size must not allocate gigabytes.
 MAX_LAYER_SIZE = 4096
 
-# Values quoted in error messages stay short and on one line.
-_short = reprlib.Repr()
-_short.maxstring, _short.maxother, _short.maxlist, _short.maxdict, _short.maxlevel = 40, 40, 6, 6, 3
-
-
-class BundleError(ValueError):
-    """A policy bundle is missing, foreign, tampered with, or incompatible with this code."""
-
-
-def is_estimator_only(bundle_dir: Path) -> bool:
-    """Whether the bundle in ``bundle_dir`` had its student trained under the allocation controller: it
-    is that controller's estimator (``apc_node controller:=allocation``), not a policy of its own."""
-    manifest = json.loads((Path(bundle_dir) / MANIFEST_FILE).read_text())
-    stage2 = (manifest.get("config") or {}).get("stage2") or {}
-    return stage2.get("acting_controller") == "allocation"
-
-
-def interface_signature() -> dict:
-    """What a policy depends on in this code: observation layout, action scaling, history length, and
-    the robot it acts on (nominal pose, thrust limits, where the thrusters point)."""
-    return {
-        "obs_blocks": [list(block) for block in OBS_BLOCKS],
-        "obs_dim": OBS_DIM,
-        "privileged_dim": PRIVILEGED_DIM,
-        "history_length": HISTORY_LENGTH,
-        "joint_names": list(spec.JOINT_NAMES),
-        "thruster_names": list(spec.THRUSTER_NAMES),
-        "thrust_action_scale_n": spec.THRUST_ACTION_SCALE_N,
-        "joint_action_scale_rad": spec.JOINT_ACTION_SCALE_RAD,
-        "nominal_joint_pos_rad": spec.NOMINAL_JOINT_POS_RAD.tolist(),
-        "policy_dt_s": spec.POLICY_DT_S,
-        "thrust_limits_n": [spec.THRUST_MIN_N, spec.THRUST_MAX_N],
-        "thruster_geometry": {
-            "cant_outward_rad": spec.THRUSTER_CANT_OUTWARD_RAD,
-            "pitch_down_rad": spec.THRUSTER_PITCH_DOWN_RAD,
-            "pitch_signs": list(spec.THRUSTER_PITCH_SIGNS),
-            "mount_along_thigh_m": spec.THRUSTER_MOUNT_ALONG_THIGH_M,
-            "mount_outboard_m": spec.THRUSTER_MOUNT_OUTBOARD_M,
-        },
-    }
-
-
-def interface_differences(recorded: object) -> list[str]:
-    """The keys of :func:`interface_signature` in which ``recorded`` (a manifest's "interface") differs."""
-    current = interface_signature()
-    if not isinstance(recorded, dict):
-        return ["(no interface record)"]
-    return sorted(key for key in current.keys() | recorded.keys() if recorded.get(key) != current.get(key))
-
-
-def _sha256(path: Path) -> str:
-    return hashlib.sha256(path.read_bytes()).hexdigest()
-
 
 def _one_line(error: BaseException) -> str:
     return " ".join(str(error).split())
-
-
-def _field_error(path: Path, field: str, problem: str, *value: object) -> BundleError:
-    """A BundleError naming the bundle, the manifest field and the problem (and the bad value, if given)."""
-    got = f", got {_short.repr(value[0])} ({type(value[0]).__name__})" if value else ""
-    return BundleError(f"policy bundle {path}: manifest field {field!r} {problem}{got}")
-
-
-def _required(manifest: dict, field: str, path: Path) -> object:
-    if field not in manifest:
-        raise _field_error(path, field, "is missing")
-    return manifest[field]
 
 
 def _size(value: object, field: str, path: Path, minimum: int) -> int:
@@ -257,7 +202,7 @@ def export_bundle(
         "actor_cfg": runner_cfg["actor"],
         "obs_groups": runner_cfg["obs_groups"],
         "interface": interface_signature(),
-        "weights_sha256": _sha256(weights),
+        "weights_sha256": file_sha256(weights),
         **(record or {}),
     }
     (out_dir / MANIFEST_FILE).write_text(json.dumps(manifest, indent=1, default=str))
@@ -273,45 +218,13 @@ def _student_architecture(manifest: dict, path: Path) -> dict:
         raise BundleError(f"policy bundle {path}: {error}") from None
 
 
-@dataclass
-class PolicyOutput:
-    """One controller step's output: actions plus, when the bundle has them, latent and predictions."""
-
-    actions: np.ndarray  # (N, 16) policy units (see robot_spec.action_to_commands)
-    latent: np.ndarray | None  # (N, latent_dim) the student's z'
-    disturbance_force_body_n: np.ndarray | None  # (N, 3) predicted, body frame
-    thruster_health: np.ndarray | None  # (N, 4) predicted, clipped to [0, 1]
-
-
 class PolicyBundle:
     """A loaded bundle. :meth:`controller` gives a stateful (history-keeping) controller."""
 
     def __init__(self, path: Path) -> None:
         path = Path(path)
-        manifest_path, weights_path = path / MANIFEST_FILE, path / WEIGHTS_FILE
-        if not manifest_path.is_file() or not weights_path.is_file():
-            raise BundleError(f"policy bundle {path} is missing {MANIFEST_FILE} or {WEIGHTS_FILE}")
-        try:
-            manifest = json.loads(manifest_path.read_text())
-            weights_sha256 = _sha256(weights_path)
-        except (json.JSONDecodeError, UnicodeDecodeError) as error:
-            raise BundleError(f"policy bundle {path}: {MANIFEST_FILE} is not valid JSON ({error})") from error
-        except OSError as error:
-            raise BundleError(f"policy bundle {path}: cannot read it ({error})") from error
-        if not isinstance(manifest, dict) or manifest.get("format") != BUNDLE_FORMAT:
-            raise BundleError(f"policy bundle {path}: not an {BUNDLE_FORMAT} bundle (foreign file?)")
-        recorded_sha256 = _required(manifest, "weights_sha256", path)
-        if not isinstance(recorded_sha256, str):
-            raise _field_error(path, "weights_sha256", "must be the weights' SHA-256 as a hex string", recorded_sha256)
-        if weights_sha256 != recorded_sha256:
-            raise BundleError(f"policy bundle {path}: weights do not match the manifest's SHA-256 (tampered?)")
-        differences = interface_differences(manifest.get("interface"))
-        if differences:
-            raise BundleError(
-                f"policy bundle {path} was trained for a different observation/action "
-                f"interface or robot than this code's (differs in: {', '.join(differences)}); "
-                f"retrain or use a matching version"
-            )
+        manifest = read_verified_manifest(path)  # files, format, weights' SHA-256, interface
+        weights_path = path / WEIGHTS_FILE
         fields = _checked_fields(manifest, path)
         student_architecture = _student_architecture(manifest, path) if fields.has_student else {}
         try:
@@ -319,7 +232,7 @@ class PolicyBundle:
         except (SafetensorError, OSError) as error:
             raise BundleError(f"policy bundle {path}: unreadable weights ({error})") from error
         self.path, self.manifest = path, manifest
-        self.kind, self.latent_dim = fields.kind, fields.latent_dim
+        self.kind, self.latent_dim, self.has_predictor = fields.kind, fields.latent_dim, fields.has_predictor
         try:
             self.actor = APCActor(
                 dummy_observations(),
@@ -365,7 +278,7 @@ class BundleController:
 
     def reset(self, env_mask: np.ndarray | None = None) -> None:
         """Forget the history and the latched failures (all envs, or those in ``env_mask`` at their next step)."""
-        self.history.reset(None if env_mask is None else torch.from_numpy(np.asarray(env_mask, bool)))
+        self.history.reset(env_mask)
         self.fault_latch.reset(env_mask)
 
     @torch.no_grad()
@@ -377,7 +290,7 @@ class BundleController:
         )
         actor, latent, force, health = self.bundle.actor, None, None, None
         if self.bundle.student is not None:
-            window = self.history.push(actor.normalised_observation(td))
+            window = torch.from_numpy(self.history.push(actor.normalised_observation(td)))
             z = self.bundle.student(window)
             actor.latent_override = z
             latent = z.numpy().copy()

@@ -369,7 +369,7 @@ class StudentTrainer:
         """Roll out ``steps`` steps with the student in the loop; returns the batch and the last obs/dones."""
         histories, privileged, latents = [], [], []
         for _ in range(steps):
-            window = self.history.push(self.actor.normalised_observation(obs), dones)
+            window = torch.from_numpy(self.history.push(self.actor.normalised_observation(obs), dones))
             self.actor.latent_override = self.student(window)
             if self.allocation is None:
                 actions = self.actor(obs)  # deterministic mean
@@ -480,7 +480,7 @@ def train_stage2(
             {
                 **trainer.state_dict(),
                 **resume_state(env),
-                "history": trainer.history.state_dict(),
+                "history": {k: torch.from_numpy(v) for k, v in trainer.history.state_dict().items()},
                 "replay": trainer.replay.state_dict(),
                 "dones": dones,
             },
