@@ -29,7 +29,7 @@ from pathlib import Path
 
 import numpy as np
 
-from apc_controller.allocation.controller import AllocationPolicy
+from apc_controller.allocation.controller import ESTIMATOR_BUNDLE, AllocationPolicy
 from apc_controller.evaluation.evaluate import (
     PUSH_DIRECTIONS,
     SCENARIO_PUSH_ERROR_BAR_N,
@@ -52,7 +52,6 @@ from apc_controller.learning.config import KNOWN_CONFIGS, apply_override, make_c
 REPO = Path(__file__).resolve().parents[1]
 CONTROLLERS = ("allocation", "allocation_oracle")
 CONTROLLERS_DIR = "controllers"
-ESTIMATOR = "apc32_allocation"
 
 
 def _fmt(pair) -> str:
@@ -191,7 +190,7 @@ def main() -> int:
     )
     parser.add_argument(
         "--estimator",
-        default=ESTIMATOR,
+        default=ESTIMATOR_BUNDLE,
         help="the bundle whose student and predictor feed the allocation controller",
     )
     parser.add_argument(

@@ -22,14 +22,13 @@ import sys
 import time
 from pathlib import Path
 
-from apc_controller.allocation.controller import AllocationPolicy
+from apc_controller.evaluation.policies import load_policy
 from apc_controller.evaluation.robustness import evaluate_robustness, nominal_weight_n, perturbations
-from apc_controller.learning.bundle import MANIFEST_FILE, PolicyBundle, is_estimator_only
+from apc_controller.learning.bundle import MANIFEST_FILE, is_estimator_only
 
 REPO = Path(__file__).resolve().parents[1]
 RESULTS_FILE = "robustness.json"
 REPORT_FILE = "ROBUSTNESS.md"
-ESTIMATOR = "apc32_allocation"
 CONTROLLERS = ("allocation",)
 CONTROLLERS_DIR = "controllers"
 
@@ -118,9 +117,7 @@ def main() -> int:
         for name in names:
             if not (args.root / name / MANIFEST_FILE).is_file():
                 parser.error(f"no policy bundle {args.root / name}")
-        policies = {name: PolicyBundle(args.root / name) for name in names}
-        for name in args.controllers:
-            policies[name] = AllocationPolicy(PolicyBundle(args.root / ESTIMATOR))
+        policies = {name: load_policy(args.root, name) for name in [*names, *args.controllers]}
         weight = nominal_weight_n()
         rows = perturbations(weight)
         if args.rows is not None:

@@ -11,12 +11,15 @@ the simulator's services at scheduled sim times); then stops everything and writ
 runs/mission/<time>/ {bag/, report.md, metrics.json, plot.png}, the report covering the mission from
 the reset on. With ``--namespace`` every node (and this driver) runs in that ROS namespace: the
 stack's topics and services move under it (apc_common.names), ``/clock`` and ``/diagnostics`` stay.
+Then it renders the mission from the bag to video.mp4 (scripts/render_bag.py, 320 x 240) where offscreen
+rendering is available, and says in one line why not where it is not; ``--no-video`` skips it.
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import math
 import os
 import signal
 import subprocess
@@ -26,14 +29,19 @@ from pathlib import Path
 
 import rclpy
 from diagnostic_msgs.msg import DiagnosticArray
-from geometry_msgs.msg import Twist, Vector3
+from geometry_msgs.msg import PoseStamped, Twist, Vector3
+from nav_msgs.msg import Odometry
+from nav_msgs.msg import Path as PathMsg
 from rclpy.node import Node
 from rclpy.parameter import Parameter
+from rclpy.qos import qos_profile_sensor_data
 from std_srvs.srv import Trigger
 
 from apc_common import names
+from apc_common import robot_spec as spec
 from apc_common.node_runtime import STREAM_QOS
 from apc_controller.evaluation.report import write_report
+from apc_controller.path_follower_node import PATH_QOS
 from apc_controller.service_calls import call_with_resend
 from apc_msgs.srv import InjectFault, SetDisturbance
 
@@ -72,9 +80,28 @@ def stop(proc: subprocess.Popen, timeout_s: float = 10.0) -> int:
     return proc.returncode
 
 
+def path_from_robot(waypoints_m: list, pose, stamp) -> PathMsg:
+    """The mission's waypoints (x forward, y left of the robot, [m]) as a nav_msgs/Path in odom, placed
+    at ``pose`` (the robot's geometry_msgs/Pose in odom) at its depth."""
+    q = pose.orientation
+    yaw = math.atan2(2.0 * (q.w * q.z + q.x * q.y), 1.0 - 2.0 * (q.y * q.y + q.z * q.z))
+    path = PathMsg()
+    path.header.stamp, path.header.frame_id = stamp, spec.ODOM_FRAME
+    for x, y in waypoints_m:
+        waypoint = PoseStamped()
+        waypoint.header = path.header
+        waypoint.pose.position.x = pose.position.x + x * math.cos(yaw) - y * math.sin(yaw)
+        waypoint.pose.position.y = pose.position.y + x * math.sin(yaw) + y * math.cos(yaw)
+        waypoint.pose.position.z = pose.position.z
+        waypoint.pose.orientation.w = 1.0
+        path.poses.append(waypoint)
+    return path
+
+
 class MissionDriver(Node):
     """Publishes the mission's cmd_vel and calls the simulator's services at their sim times, counted
-    from :meth:`begin` (a zero command before it)."""
+    from :meth:`begin` (a zero command before it). A mission with a ``path`` phase stops publishing
+    cmd_vel at its ``start_s`` and sends path_follower its waypoints, placed at the robot's pose then."""
 
     def __init__(self, mission: dict, namespace: str = "/") -> None:
         super().__init__(
@@ -93,6 +120,12 @@ class MissionDriver(Node):
             + [(t, "fault", (i, h)) for t, i, h in mission.get("faults", [])]
         )
         self.commands = sorted(mission["commands"])
+        self.path = mission.get("path")
+        self.path_sent = False
+        self.pose = None  # the latest odom pose, where the path phase places its waypoints
+        if self.path is not None:
+            self.path_pub = self.create_publisher(PathMsg, names.PATH_FOLLOWER_PATH, PATH_QOS)
+            self.create_subscription(Odometry, names.ODOM, self._on_odom, qos_profile_sensor_data)
         self.diagnostics: dict[str, str] = {}
         self.create_subscription(DiagnosticArray, names.DIAGNOSTICS, self._on_diagnostics, 10)
         self.create_timer(0.05, self.tick)  # sim-time timer
@@ -103,6 +136,9 @@ class MissionDriver(Node):
     def mission_time_s(self) -> float:
         """Sim time [s] since :meth:`begin` (0.0 before it)."""
         return self.sim_time_s - self.start_time_s if self.start_time_s is not None else 0.0
+
+    def _on_odom(self, msg: Odometry) -> None:
+        self.pose = msg.pose.pose
 
     def _on_diagnostics(self, msg: DiagnosticArray) -> None:
         for status in msg.status:
@@ -139,9 +175,19 @@ class MissionDriver(Node):
         """Publish the current mission command and send the disturbance/fault events now due."""
         self.sim_time_s = self.get_clock().now().nanoseconds * 1e-9
         started = self.start_time_s is not None
-        current = [c for t, c in self.commands if started and t <= self.mission_time_s]
-        vx, vy, vz, yaw_rate = current[-1] if current else (0.0, 0.0, 0.0, 0.0)
-        self.cmd_pub.publish(Twist(linear=Vector3(x=vx, y=vy, z=vz), angular=Vector3(z=yaw_rate)))
+        if started and self.path is not None and self.mission_time_s >= self.path["start_s"]:
+            if not self.path_sent and self.pose is not None:  # from now on path_follower commands
+                self.path_pub.publish(
+                    path_from_robot(self.path["waypoints_m"], self.pose, self.get_clock().now().to_msg())
+                )
+                self.path_sent = True
+                self.get_logger().info(
+                    f"t={self.mission_time_s:.2f} s: path {self.path['waypoints_m']} to path_follower"
+                )
+        else:
+            current = [c for t, c in self.commands if started and t <= self.mission_time_s]
+            vx, vy, vz, yaw_rate = current[-1] if current else (0.0, 0.0, 0.0, 0.0)
+            self.cmd_pub.publish(Twist(linear=Vector3(x=vx, y=vy, z=vz), angular=Vector3(z=yaw_rate)))
         while started and self.pending and self.pending[0][0] <= self.mission_time_s:
             _, kind, value = self.pending.pop(0)
             if kind == "disturbance":
@@ -177,6 +223,34 @@ def spin_until(driver: MissionDriver, condition, what: str, procs: dict, timeout
         rclpy.spin_once(driver, timeout_sec=0.1)
 
 
+#: The mission video's frame size [px]: small, so that rendering stays a small part of the demo.
+VIDEO_WIDTH_PX, VIDEO_HEIGHT_PX = 320, 240
+
+
+def render_mission_video(bag: Path, video: Path, start_time_s: float, namespace: str) -> Path | None:
+    """Render the run from the mission's start to ``video`` with scripts/render_bag.py; the path, or
+    None (and one line saying why) when rendering is unavailable or fails. The mission's result does
+    not depend on it. A separate process: it picks the OpenGL backend before it imports MuJoCo."""
+    command = [
+        sys.executable,
+        str(REPO / "scripts" / "render_bag.py"),
+        str(bag),
+        *("-o", str(video), "--start-time-s", repr(start_time_s), "--namespace", namespace),
+        *("--width", str(VIDEO_WIDTH_PX), "--height", str(VIDEO_HEIGHT_PX)),
+    ]
+    try:
+        done = subprocess.run(command, capture_output=True, text=True, timeout=1800)
+    except subprocess.TimeoutExpired:
+        print("[mission] no video.mp4: rendering took longer than 30 min")
+        return None
+    if done.returncode != 0:
+        reason = (done.stderr.strip() or f"render_bag.py exited with {done.returncode}").splitlines()[-1]
+        print(f"[mission] no video.mp4: {reason.removeprefix('[render_bag] ERROR: ')}")
+        return None
+    print(done.stdout.strip().splitlines()[-1].replace("[render_bag]", "[mission] video:", 1))
+    return video
+
+
 def main() -> int:
     """Run the mission and write its report; returns 0 when the report has samples, else 1."""
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
@@ -196,6 +270,7 @@ def main() -> int:
         default="/",
         help="ROS namespace of the whole stack (e.g. /robot1): its topics and services move under it",
     )
+    parser.add_argument("--no-video", action="store_true", help="do not render video.mp4 from the bag")
     args = parser.parse_args()
     namespace = names.normalize_namespace(args.namespace)
     mission = json.loads(args.mission.read_text())
@@ -228,6 +303,15 @@ def main() -> int:
             out / "apc_node.log",
             namespace,
         )
+        if "path" in mission:
+            procs["path_follower"] = start(
+                "apc_controller",
+                "path_follower",
+                {"use_sim_time": "true", "path_speed_mps": mission["path"].get("speed_mps", 0.3)},
+                out / "path_follower.log",
+                namespace,
+            )
+            wait_for_line(out / "path_follower.log", "path_follower started", procs["path_follower"])
         wait_for_line(out / "recorder.log", "recorder_node started", procs["recorder"])
         wait_for_line(out / "apc_node.log", "apc_node started", procs["apc"])
         rclpy.init()
@@ -248,6 +332,13 @@ def main() -> int:
             f"apc_node to follow the mission's {names.qualify(names.CMD_VEL, namespace)} (its /diagnostics)",
             procs,
         )
+        if "path" in mission:
+            spin_until(
+                driver,
+                lambda: driver.path_pub.get_subscription_count() > 0,
+                f"path_follower to subscribe to {names.qualify(names.PATH_FOLLOWER_PATH, namespace)}",
+                procs,
+            )
         driver.begin()
         wall_start = time.monotonic()
         while driver.mission_time_s < mission["duration_s"]:
@@ -262,7 +353,7 @@ def main() -> int:
         driver.destroy_node()
         rclpy.shutdown()
     finally:
-        for name in ("sim", "apc", "recorder"):
+        for name in ("path_follower", "sim", "apc", "recorder"):
             if name in procs:
                 stop(procs[name])
     print(
@@ -281,7 +372,11 @@ def main() -> int:
         namespace=namespace,
     )
     print((out / "report.md").read_text())
-    print(f"[mission] report: {out / 'report.md'}  plot: {out / 'plot.png'}  bag: {bag}")
+    video = None if args.no_video else render_mission_video(bag, out / "video.mp4", start_time_s, namespace)
+    print(
+        f"[mission] report: {out / 'report.md'}  plot: {out / 'plot.png'}  bag: {bag}"
+        + (f"  video: {video}" if video else "")
+    )
     return 0 if result["samples"] > 0 else 1
 
 

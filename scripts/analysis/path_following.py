@@ -4,6 +4,7 @@
   python scripts/analysis/path_following.py                          # apc32 and ppo, 4 episodes each
   python scripts/analysis/path_following.py --policies apc32 --episodes 8 --json pf.json
   python scripts/analysis/path_following.py --set lookahead_m=2.0 --set integral_gain=0.5
+  python scripts/analysis/path_following.py --policies allocation --set station.max_heading_offset_rad=0
 
 Runs apc_controller.evaluation.path_following.evaluate_path_following (a 3 m circle and a straight
 line at 0.3 m/s, each without and with a 50 N push held 5 s across the path, and 20 s of station
@@ -22,8 +23,9 @@ from pathlib import Path
 import numpy as np
 
 from apc_controller.evaluation.path_following import RUNS, PathFollowingProtocol, evaluate_path_following
+from apc_controller.evaluation.policies import load_policy
 from apc_controller.guidance import LosConfig, StationKeepingConfig
-from apc_controller.learning.bundle import BundleError, PolicyBundle
+from apc_controller.learning.bundle import BundleError
 
 REPO = Path(__file__).resolve().parents[2]
 
@@ -96,7 +98,9 @@ def paired_push(results: dict, a: str, b: str) -> str:
 def main(argv: list[str] | None = None) -> int:
     """Command-line entry point; returns the exit code."""
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--policies", nargs="+", default=["apc32", "ppo"], help="bundle names under --root")
+    parser.add_argument(
+        "--policies", nargs="+", default=["apc32", "ppo"], help="bundle names under --root, or 'allocation'"
+    )
     parser.add_argument("--root", type=Path, default=REPO / "policies")
     parser.add_argument("--episodes", type=int, default=4, help="seeded episodes per run")
     parser.add_argument("--seed", type=int, default=5000)
@@ -109,7 +113,7 @@ def main(argv: list[str] | None = None) -> int:
     results = {}
     for name in args.policies:
         try:
-            bundle = PolicyBundle(args.root / name)
+            bundle = load_policy(args.root, name)
         except BundleError as error:
             print(f"{name}: {error}", file=sys.stderr)
             return 1

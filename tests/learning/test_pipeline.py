@@ -473,19 +473,19 @@ def test_scenario_evaluation_replays_the_ros_behaviour_tests(smoke_bundles):
 
 
 def test_push_directions_are_horizontal_body_axes_or_world_z():
-    from apc_controller.evaluation.evaluate import SCENARIO_PUSH_N, _push_force_world_n
+    from apc_controller.evaluation.evaluate import SCENARIO_PUSH_N, push_force_world_n
     from apc_sim.batched_env import BatchedAmphibiousEnv
 
     env = BatchedAmphibiousEnv(3, seed=3, nthread=1)
     try:
         for _ in range(30):  # let the robots yaw and tilt a little
             env.step(np.random.default_rng(0).uniform(-1, 1, (3, 16)))
-        along_x, along_y = _push_force_world_n(env, 0, 1.0), _push_force_world_n(env, 1, -1.0)
+        along_x, along_y = push_force_world_n(env, 0, 1.0), push_force_world_n(env, 1, -1.0)
         np.testing.assert_allclose(np.linalg.norm(along_y, axis=1), SCENARIO_PUSH_N)
         assert np.all(along_x[:, 2] == 0.0) and np.all(along_y[:, 2] == 0.0)
         # horizontal projections of body x and y: orthogonal up to the (small) tilt
         assert np.all(np.abs(np.sum(along_x * along_y, axis=1)) / SCENARIO_PUSH_N**2 < 0.2)
-        np.testing.assert_allclose(_push_force_world_n(env, 2, -1.0), [[0.0, 0.0, -SCENARIO_PUSH_N]] * 3)
+        np.testing.assert_allclose(push_force_world_n(env, 2, -1.0), [[0.0, 0.0, -SCENARIO_PUSH_N]] * 3)
     finally:
         env.close()
 

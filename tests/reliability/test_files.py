@@ -168,6 +168,14 @@ def test_the_shipped_mission_file_is_a_valid_scenario():
         ({"disturbances": "[[0, [1, 2, 3]]]"}, "scenario: disturbances must be a list"),
         ({1: []}, "scenario: unknown key 1"),
         ("faults", "scenario: must be a mapping"),
+        ({"path": [[0, 0], [1, 0]]}, "scenario: path: must be a mapping"),
+        ({"path": {"start_s": 1.0}}, "scenario: path: needs start_s and waypoints_m"),
+        ({"path": {"start_s": -1.0, "waypoints_m": [[0, 0], [1, 0]]}}, "start_s must be >= 0"),
+        ({"path": {"start_s": 1.0, "waypoints_m": [[0, 0]]}}, "waypoints_m must be a list of at least two"),
+        ({"path": {"start_s": 1.0, "waypoints_m": [[0, 0], [0, 0]]}}, "waypoints_m repeats a point"),
+        ({"path": {"start_s": 1.0, "waypoints_m": [[0, 0], [1, float("nan")]]}}, "waypoints_m[1] must be finite"),
+        ({"path": {"start_s": 1.0, "waypoints_m": [[0, 0], [1, 0]], "speed_mps": 3.0}}, "speed_mps must be in"),
+        ({"path": {"start_s": 1.0, "waypoints_m": [[0, 0], [1, 0]], "speed": 0.3}}, "path: unknown key 'speed'"),
     ],
 )
 def test_from_dict_is_strict(data, expected):

@@ -292,3 +292,32 @@ def test_stale_odom_gives_one_zero_command_then_silence(stack, pf_probe):
         wait_for(lambda: _diagnostics(probe).get("mode") == "idle", timeout=10, what="mode idle after the stop")
     finally:
         robot.close()
+
+
+def test_a_mission_hands_the_robot_to_path_follower_for_its_path_phase(trained_bundle, tmp_path):
+    """scripts/run_mission.py with a ``path`` phase: path_follower starts with the stack, the driver
+    stops its cmd_vel at start_s and sends the waypoints placed at the robot's pose; the report scores
+    the phase's cross-track error from the bag."""
+    import json
+
+    from apc_controller.bags import read_bag
+
+    from ._runs import run_short_mission
+
+    mission = {
+        "description": "forward, then a straight line by path_follower",
+        "duration_s": 14.0,
+        "commands": [[0.0, [0.3, 0.0, 0.0, 0.0]]],
+        "path": {"start_s": 2.0, "waypoints_m": [[0.0, 0.0], [4.0, 0.0], [4.0, 2.0]], "speed_mps": 0.3},
+    }
+    done, out = run_short_mission(tmp_path, trained_bundle, "--no-video", mission=mission)
+    assert done.returncode == 0, done.stdout[-3000:] + done.stderr[-3000:]
+    assert "path [[0.0, 0.0], [4.0, 0.0], [4.0, 2.0]] to path_follower" in done.stdout + done.stderr
+    metrics = json.loads((out / "metrics.json").read_text())
+    errors = [msg.data for topic, _, msg in read_bag(out / "bag", ["/path_follower/cross_track_error"])]
+    assert len(errors) > 100, f"{len(errors)} cross-track errors recorded"  # 50 Hz over the phase
+    assert all(math.isfinite(e) for e in errors)
+    # Placed at the robot, the path starts under it; 2 s later the robot is on it (batched: 0.05 m RMS).
+    assert metrics["path_cross_track_rms_m"] < 0.3, metrics
+    assert metrics["path_cross_track_max_m"] < 0.6, metrics
+    assert "path phase (path_follower)" in (out / "report.md").read_text()

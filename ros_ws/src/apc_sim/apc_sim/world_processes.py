@@ -30,7 +30,10 @@ SCENARIO_EVENT_KEYS = {
 SCENARIO_FLAG_KEYS = ("random_disturbances", "random_faults", "random_commands")
 #: Keys a mission file of scripts/missions/ adds for scripts/run_mission.py. They are accepted (and checked)
 #: so that one mission file also serves as sim_node's scenario_file; the Scenario does not use them.
-MISSION_KEYS = ("description", "duration_s")
+MISSION_KEYS = ("description", "duration_s", "path")
+#: A mission's path phase: from ``start_s`` [s] the mission hands the robot to path_follower with these
+#: waypoints [m] (x forward, y left of the robot's pose at ``start_s``), followed at ``speed_mps``.
+MISSION_PATH_KEYS = ("start_s", "waypoints_m", "speed_mps")
 SCENARIO_KEYS = (*SCENARIO_EVENT_KEYS, *SCENARIO_FLAG_KEYS, *MISSION_KEYS)
 
 # Values quoted in error messages stay short and on one line (repr escapes newlines).
@@ -150,6 +153,34 @@ def _check_mission_keys(data: dict, source: str) -> None:
         raise ValueError(f"{source}: description must be a string, got {_show(data['description'])}")
     if "duration_s" in data and _number(data["duration_s"], source, "duration_s") <= 0:
         raise ValueError(f"{source}: duration_s must be > 0, got {data['duration_s']}")
+    if "path" in data:
+        _check_mission_path(data["path"], f"{source}: path")
+
+
+def _check_mission_path(path: object, where: str) -> None:
+    """A mission's path phase: a mapping of MISSION_PATH_KEYS, start_s >= 0, at least two distinct
+    waypoints of two numbers each, and 0 < speed_mps <= 1 (when given)."""
+    if not isinstance(path, dict):
+        raise ValueError(f"{where}: must be a mapping of {', '.join(MISSION_PATH_KEYS)}, got {_show(path)}")
+    unknown = [k for k in path if k not in MISSION_PATH_KEYS]
+    if unknown:
+        raise ValueError(f"{where}: unknown key {_short.repr(unknown[0])} (known keys: {', '.join(MISSION_PATH_KEYS)})")
+    if "start_s" not in path or "waypoints_m" not in path:
+        raise ValueError(f"{where}: needs start_s and waypoints_m")
+    if _number(path["start_s"], where, "start_s") < 0:
+        raise ValueError(f"{where}: start_s must be >= 0, got {path['start_s']}")
+    waypoints = path["waypoints_m"]
+    if not isinstance(waypoints, list) or len(waypoints) < 2:
+        raise ValueError(f"{where}: waypoints_m must be a list of at least two [x, y] points, got {_show(waypoints)}")
+    points = []
+    for i, point in enumerate(waypoints):
+        if not isinstance(point, list) or len(point) != 2:
+            raise ValueError(f"{where}: waypoints_m[{i}] must be [x, y] in metres, got {_show(point)}")
+        points.append(tuple(_number(v, where, f"waypoints_m[{i}]") for v in point))
+    if any(a == b for a, b in zip(points, points[1:])):
+        raise ValueError(f"{where}: waypoints_m repeats a point (a segment needs a length)")
+    if "speed_mps" in path and not 0.0 < _number(path["speed_mps"], where, "speed_mps") <= 1.0:
+        raise ValueError(f"{where}: speed_mps must be in (0, 1] m/s, got {path['speed_mps']}")
 
 
 def _one_line(text: str) -> str:

@@ -260,13 +260,15 @@ PUSH_DIRECTIONS = {
 }
 
 
-def _push_force_world_n(env: BatchedAmphibiousEnv, axis: int, sign: float) -> np.ndarray:
-    """SCENARIO_PUSH_N along the robot's horizontal body x / y (axis 0 / 1) or world z (2), per env."""
+def push_force_world_n(
+    env: BatchedAmphibiousEnv, axis: int, sign: float, force_n: float = SCENARIO_PUSH_N
+) -> np.ndarray:
+    """``force_n`` along the robot's horizontal body x / y (axis 0 / 1) or world z (2), per env."""
     if axis == 2:
-        return np.tile([0.0, 0.0, sign * SCENARIO_PUSH_N], (env.num_envs, 1))
+        return np.tile([0.0, 0.0, sign * force_n], (env.num_envs, 1))
     direction = observation.quat_wxyz_to_rotmat(env.state[:, env._qpos][:, 3:7])[:, :, axis].copy()
     direction[:, 2] = 0.0
-    return sign * SCENARIO_PUSH_N * direction / np.linalg.norm(direction, axis=1, keepdims=True)
+    return sign * force_n * direction / np.linalg.norm(direction, axis=1, keepdims=True)
 
 
 def evaluate_command_response(
@@ -309,7 +311,7 @@ def evaluate_command_response(
     if push_world_n is not None:
         env.set_disturbance(np.tile(np.asarray(push_world_n, float), (count, 1)))
     if push_body is not None:
-        env.set_disturbance(_push_force_world_n(env, *push_body))
+        env.set_disturbance(push_force_world_n(env, *push_body))
     obs, alive = env.obs, np.ones(count, dtype=bool)
     response, samples = np.zeros((count, 4)), 0
     try:
@@ -393,7 +395,7 @@ def evaluate_scenarios(bundle: PolicyBundle, episodes: int = 32, seed: int = 200
         try:
             for t in range(length):
                 if push is not None and t == 100:
-                    env.set_disturbance(_push_force_world_n(env, *push))
+                    env.set_disturbance(push_force_world_n(env, *push))
                 if name == "restart" and 150 <= t < 200:  # controller gone: the watchdog's output
                     obs, *_ = env.step_commands(spec.NOMINAL_JOINT_POS_RAD, np.zeros(spec.NUM_THRUSTERS))
                     if t == 199:

@@ -122,6 +122,7 @@ def evaluate_path_following(
     height_error = np.zeros((steps, count))
     yaw_error = np.zeros((steps, count))
     positions = np.zeros((steps, count, 3))
+    qpos = np.zeros((steps, count, env.qpos.shape[1])) if keep_traces else None  # for rendering
     commands = np.zeros((steps, count, 4))
     alive = np.ones(count, dtype=bool)
     try:
@@ -153,13 +154,15 @@ def evaluate_path_following(
                             force[i, :2] = sign * p.push_n * np.array([-math.sin(tangent), math.cos(tangent)])
                 env.set_disturbance(force)
             positions[t] = readings.position_m
+            if qpos is not None:
+                qpos[t] = env.qpos
             env.set_commands(commands[t])
             result = policy_step(controller, env.obs, env)
             _, _, terminated, _, _ = env.step(result.action)
             alive &= ~terminated
     finally:
         env.close()
-    return _summarise(p, run_of, cross, height_error, yaw_error, alive, positions, commands, keep_traces)
+    return _summarise(p, run_of, cross, height_error, yaw_error, alive, positions, commands, yaw0, qpos)
 
 
 def _mean(values: list[float]) -> dict:
@@ -171,7 +174,7 @@ def _mean(values: list[float]) -> dict:
     return {"mean": mean, "ci95": ci, "max": float(array.max())}
 
 
-def _summarise(p, run_of, cross, height_error, yaw_error, alive, positions, commands, keep_traces) -> dict:
+def _summarise(p, run_of, cross, height_error, yaw_error, alive, positions, commands, yaw0, qpos) -> dict:
     dt = spec.POLICY_DT_S
     time = np.arange(cross.shape[0]) * dt
     settle = time >= p.settle_s
@@ -215,11 +218,13 @@ def _summarise(p, run_of, cross, height_error, yaw_error, alive, positions, comm
         summary["terminated"] = sum(row["terminated"] for row in rows)
         summary["episodes"] = len(rows)
         results["runs"][run] = {"episodes": rows, "summary": summary}
-        if keep_traces:
+        if qpos is not None:
             results["runs"][run]["traces"] = {
                 "time_s": time,
                 "position_m": positions[:, ids],
                 "cross_track_m": cross[:, ids],
                 "command": commands[:, ids],
+                "initial_yaw_rad": yaw0[ids],
+                "qpos": qpos[:, ids],  # the true configurations (base pose, joints), for rendering
             }
     return results

@@ -25,8 +25,9 @@ def load_run(bag: Path, start_time_s: float | None = None, namespace: str = "/")
     odom_topic, cmd_topic, truth_topic = (
         names.qualify(n, namespace) for n in (names.ODOM, names.CMD_VEL, names.GROUND_TRUTH)
     )
-    topics = [odom_topic, cmd_topic, truth_topic, names.qualify(names.DISTURBANCE_ESTIMATE, namespace)]
-    odom, cmd, truth, estimate = [], [], [], []
+    cross_topic = names.qualify(names.PATH_FOLLOWER_CROSS_TRACK, namespace)
+    topics = [odom_topic, cmd_topic, truth_topic, names.qualify(names.DISTURBANCE_ESTIMATE, namespace), cross_topic]
+    odom, cmd, truth, estimate, cross = [], [], [], [], []
     for topic, log_ns, msg in read_bag(bag, topics):
         if topic == odom_topic:
             t = msg.twist.twist
@@ -48,6 +49,8 @@ def load_run(bag: Path, start_time_s: float | None = None, namespace: str = "/")
             )
         elif topic == cmd_topic:
             cmd.append((log_ns * 1e-9, msg.linear.x, msg.linear.y, msg.linear.z, msg.angular.z))
+        elif topic == cross_topic:  # std_msgs/Float64 has no header: the (sim) time it was recorded
+            cross.append((log_ns * 1e-9, msg.data))
         elif topic == truth_topic:
             f = msg.disturbance_force_n
             truth.append((_stamp(msg), f.x, f.y, f.z, *list(msg.thruster_health)))
@@ -74,7 +77,9 @@ def load_run(bag: Path, start_time_s: float | None = None, namespace: str = "/")
         return out
 
     truth_held = hold(truth, 7)
+    cross_track = np.array(sorted(cross)).reshape(-1, 2)
     return {
+        "cross_track_m": cross_track[cross_track[:, 0] >= t[0] - 1e-9],  # (time [s], e [m]) of path_follower
         "time_s": t,
         "lin_vel": odom[:, 1:4],
         "ang_vel": odom[:, 4:7],
@@ -86,6 +91,9 @@ def load_run(bag: Path, start_time_s: float | None = None, namespace: str = "/")
         "force_estimate_world": hold(estimate, 7)[:, :3],
         "health_estimate": hold(estimate, 7)[:, 3:] if estimate else np.ones((t.size, 4)),
     }
+
+
+PATH_SETTLE_S = 5.0  # a path phase's cross-track error counts from this long after it starts [s]
 
 
 def compute_metrics(run: dict) -> dict:
@@ -106,6 +114,14 @@ def compute_metrics(run: dict) -> dict:
     if pushed.any():
         error = np.abs(run["lin_vel"][pushed] - run["commands"][pushed, :3]).mean(axis=0)
         result["pushed_velocity_error_mps"] = dict(zip(("vx", "vy", "vz"), error.tolist()))
+    cross_track = run.get("cross_track_m", np.zeros((0, 2)))
+    if cross_track.size:
+        # A path phase (path_follower): its cross-track error from 5 s after it starts (the robot first
+        # turns onto the path from wherever it was heading).
+        settled_cross = cross_track[cross_track[:, 0] >= cross_track[0, 0] + PATH_SETTLE_S, 1]
+        if settled_cross.size:
+            result["path_cross_track_rms_m"] = float(np.sqrt(np.mean(settled_cross**2)))
+            result["path_cross_track_max_m"] = float(np.abs(settled_cross).max())
     if run["has_estimate"]:
         settled = metrics.steady_state_mask(np.zeros_like(commands), force, spec.POLICY_DT_S)[:, 0]
         result["disturbance_mae_settled_n"] = metrics.disturbance_mae(
@@ -179,6 +195,11 @@ def write_report(
             "| mean body-velocity error while a push is held (2 s after it starts) [m/s] | "
             + ", ".join(f"{axis} {value:.3f}" for axis, value in error.items())
             + " |"
+        )
+    if "path_cross_track_rms_m" in result:
+        lines.append(
+            f"| path phase (path_follower), cross-track error from {PATH_SETTLE_S:g} s after it starts: RMS / "
+            f"largest [m] | {result['path_cross_track_rms_m']:.3f} / {result['path_cross_track_max_m']:.3f} |"
         )
     if "disturbance_mae_settled_n" in result:
         faults = result["fault_detection"]
