@@ -128,7 +128,7 @@ def test_every_shipped_policy_has_an_export_matching_its_bundle():
         assert record["kind"] == manifest["kind"] and record["latent_dim"] == manifest["latent_dim"]
         policy = OnnxPolicy(POLICIES / name)
         assert (policy.kind, policy.latent_dim) == (manifest["kind"], manifest["latent_dim"])
-        metadata = policy.session.get_modelmeta().custom_metadata_map
+        metadata = policy.inference.get_modelmeta().custom_metadata_map
         assert metadata["bundle_weights_sha256"] == manifest["weights_sha256"]
 
 

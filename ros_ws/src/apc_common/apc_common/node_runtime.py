@@ -9,6 +9,7 @@ from collections.abc import Callable
 from dataclasses import dataclass
 
 import rclpy
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rcl_interfaces.msg import FloatingPointRange, ParameterDescriptor
 from rclpy.exceptions import ParameterException
 from rclpy.executors import Executor, ExternalShutdownException, SingleThreadedExecutor
@@ -189,3 +190,22 @@ def run_node(
             node.destroy_node()
         rclpy.try_shutdown()
     return 0
+
+
+def publish_status(
+    node: Node,
+    publisher,
+    status: DiagnosticStatus,
+    values: dict[str, str],
+    totals: dict[str, int],
+    window: dict[str, int],
+) -> None:
+    """Publish ``status`` on /diagnostics with ``values`` and the counters as key values: each total as
+    ``<name>_total`` and each count of the last window as ``<name>_in_window``, stamped now."""
+    values = dict(values)
+    values.update({f"{k}_total": str(v) for k, v in totals.items()})
+    values.update({f"{k}_in_window": str(v) for k, v in window.items()})
+    status.values = [KeyValue(key=k, value=v) for k, v in values.items()]
+    msg = DiagnosticArray(status=[status])
+    msg.header.stamp = node.get_clock().now().to_msg()
+    publisher.publish(msg)

@@ -28,7 +28,7 @@ from collections import deque
 from pathlib import Path
 
 import numpy as np
-from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from geometry_msgs.msg import Twist, TwistStamped
 from nav_msgs.msg import Odometry
 from rcl_interfaces.msg import SetParametersResult
@@ -49,6 +49,7 @@ from apc_common.node_runtime import (
     CommandReader,
     Parameter,
     declare_parameters,
+    publish_status,
     run_node,
 )
 from apc_common.observation import Proprioception
@@ -600,12 +601,8 @@ class ApcNode(Node):
                 f"{v:.3f}" for v in (0.0 * self._cmd_vel if self._cmd_vel_timed_out else self._cmd_vel)
             ),
         }
-        values.update({f"{k}_total": str(v) for k, v in self.counts.items()})
-        values.update({f"{k}_in_window": str(v) for k, v in window.items() if k != "steps"})
-        status.values = [KeyValue(key=k, value=v) for k, v in values.items()]
-        msg = DiagnosticArray(status=[status])
-        msg.header.stamp = self.get_clock().now().to_msg()
-        self.pub_diag.publish(msg)
+        counted = {k: v for k, v in window.items() if k != "steps"}  # steps_in_window is above
+        publish_status(self, self.pub_diag, status, values, self.counts, counted)
 
 
 def main(args: list[str] | None = None) -> int:

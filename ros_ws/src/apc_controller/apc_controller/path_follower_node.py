@@ -30,7 +30,7 @@ import sys
 import time
 
 import numpy as np
-from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from geometry_msgs.msg import Twist, TwistStamped
 from nav_msgs.msg import Odometry
 from nav_msgs.msg import Path as PathMsg
@@ -44,7 +44,14 @@ from std_srvs.srv import Trigger
 from apc_common import names
 from apc_common import robot_spec as spec
 from apc_common import ros_conversions as conv
-from apc_common.node_runtime import EXECUTOR_PARAMETER, STREAM_QOS, Parameter, declare_parameters, run_node
+from apc_common.node_runtime import (
+    EXECUTOR_PARAMETER,
+    STREAM_QOS,
+    Parameter,
+    declare_parameters,
+    publish_status,
+    run_node,
+)
 from apc_controller.guidance import (
     Circle,
     FigureEight,
@@ -530,12 +537,7 @@ class PathFollowerNode(Node):
             "path_topic": self.path_topic,
             "last_rejection": self._last_rejection,
         }
-        values.update({f"{k}_total": str(v) for k, v in self.counts.items()})
-        values.update({f"{k}_in_window": str(v) for k, v in window.items()})
-        status.values = [KeyValue(key=k, value=v) for k, v in values.items()]
-        msg = DiagnosticArray(status=[status])
-        msg.header.stamp = self.get_clock().now().to_msg()
-        self.pub_diag.publish(msg)
+        publish_status(self, self.pub_diag, status, values, self.counts, window)
 
 
 def main(args: list[str] | None = None) -> int:

@@ -31,7 +31,7 @@ import time
 from dataclasses import fields
 
 import numpy as np
-from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from nav_msgs.msg import Odometry
 from rcl_interfaces.msg import SetParametersResult
 from rclpy.clock import Clock, ClockType
@@ -52,6 +52,7 @@ from apc_common.node_runtime import (
     CommandReader,
     Parameter,
     declare_parameters,
+    publish_status,
     run_node,
     running,
 )
@@ -533,12 +534,7 @@ class SimNode(Node):
             "command_topic": self.command_reader.topic,
             "last_rejection": self._last_rejection,
         }
-        values.update({f"{k}_total": str(v) for k, v in self.counts.items()})
-        values.update({f"{k}_in_window": str(v) for k, v in window.items()})
-        status.values = [KeyValue(key=k, value=v) for k, v in values.items()]
-        msg = DiagnosticArray(status=[status])
-        msg.header.stamp = self.get_clock().now().to_msg()
-        self.pub_diag.publish(msg)
+        publish_status(self, self.pub_diag, status, values, self.counts, window)
 
     # ------------------------------------------------------------------------------------------
     # Services

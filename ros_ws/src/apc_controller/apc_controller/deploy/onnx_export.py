@@ -123,7 +123,7 @@ def _largest_difference(bundle: PolicyBundle, policy: OnnxPolicy, windows: np.nd
     chain = DeployedChain(bundle).eval()
     with torch.no_grad():
         expected = [out.numpy() for out in chain(torch.from_numpy(windows))]
-    got = policy.session.run(policy.output_names, {INPUT_NAME: windows})
+    got = policy.inference.run(policy.output_names, {INPUT_NAME: windows})
     largest = 0.0
     for name, e, g in zip(policy.output_names, expected, got):
         unit = DISTURBANCE_SCALE_N if name == FORCE else 1.0

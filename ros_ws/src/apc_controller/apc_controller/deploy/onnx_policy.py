@@ -132,13 +132,13 @@ class OnnxPolicy:
         options.execution_mode = onnxruntime.ExecutionMode.ORT_SEQUENTIAL
         try:
             # From the bytes that were hashed, not the path again: what runs is what was checked.
-            self.session = onnxruntime.InferenceSession(
+            self.inference = onnxruntime.InferenceSession(
                 onnx_bytes, sess_options=options, providers=["CPUExecutionProvider"]
             )
         except Exception as error:  # noqa: BLE001 - onnxruntime raises its own exception types
             message = " ".join(str(error).split())
             raise BundleError(f"policy bundle {path}: onnxruntime cannot load {ONNX_FILE} ({message})") from error
-        metadata = self.session.get_modelmeta().custom_metadata_map
+        metadata = self.inference.get_modelmeta().custom_metadata_map
         if (metadata.get(META_NETWORKS_SHA256), metadata.get(META_WEIGHTS_SHA256)) != (
             record[META_NETWORKS_SHA256],
             record[META_WEIGHTS_SHA256],
@@ -148,14 +148,14 @@ class OnnxPolicy:
         self._check_signature()
 
     def _check_signature(self) -> None:
-        inputs = [(node.name, node.shape[1:]) for node in self.session.get_inputs()]
+        inputs = [(node.name, node.shape[1:]) for node in self.inference.get_inputs()]
         if inputs != [(INPUT_NAME, [HISTORY_LENGTH, OBS_DIM])]:
             raise BundleError(
                 f"policy bundle {self.path}: {ONNX_FILE} takes {inputs}, not {INPUT_NAME} (batch, "
                 f"{HISTORY_LENGTH}, {OBS_DIM})"
             )
         widths = output_widths(self.latent_dim)
-        outputs = [(node.name, node.shape[1:]) for node in self.session.get_outputs()]
+        outputs = [(node.name, node.shape[1:]) for node in self.inference.get_outputs()]
         expected = [(name, [widths[name]]) for name in self.output_names]
         if outputs != expected:
             raise BundleError(f"policy bundle {self.path}: {ONNX_FILE} gives {outputs}, expected {expected}")
@@ -182,7 +182,7 @@ class OnnxController:
         """One 50 Hz step on observations (N, 57) from :func:`apc_common.observation.build_observation`."""
         window = self.history.push(np.asarray(obs, np.float32).reshape(-1, OBS_DIM))
         values = dict(
-            zip(self.policy.output_names, self.policy.session.run(self.policy.output_names, {INPUT_NAME: window}))
+            zip(self.policy.output_names, self.policy.inference.run(self.policy.output_names, {INPUT_NAME: window}))
         )
         health = values.get(HEALTH)
         return PolicyOutput(
