@@ -139,7 +139,13 @@ def evaluate_teacher(args: argparse.Namespace) -> int:
 def main() -> int:
     """Evaluate the bundles (or a --teacher checkpoint), write their results and EVALUATION.md; returns 0."""
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--policies", nargs="*", default=None, help="bundle names under --root (default: all)")
+    parser.add_argument(
+        "--policies",
+        nargs="*",
+        default=None,
+        help="bundle names under --root (default: all; given with no name: none, only --controllers, "
+        "and --report-only then rebuilds the whole table from the stored results)",
+    )
     parser.add_argument("--root", type=Path, default=REPO / "policies")
     parser.add_argument("--episodes", type=int, default=50)
     parser.add_argument("--levels", type=float, nargs="*", default=[0.0, 50.0, 80.0])
@@ -207,8 +213,10 @@ def main() -> int:
         except (ValueError, FileNotFoundError) as error:
             parser.error(str(error))
 
-    names = args.policies or sorted(
-        p.name for p in args.root.iterdir() if (p / MANIFEST_FILE).exists() and not is_estimator_only(p)
+    names = (
+        args.policies
+        if args.policies is not None
+        else sorted(p.name for p in args.root.iterdir() if (p / MANIFEST_FILE).exists() and not is_estimator_only(p))
     )
     if args.report_only:
         results = {}

@@ -28,6 +28,11 @@ from ._probe import stamp_s
 # zero command for a moment (seen: cmd_vel_timeouts_total 1 under load). That is the harness's
 # timing, not the behaviour these tests are about (as in test_parity): a long timeout here.
 APC_PARAMS = {"cmd_vel_timeout_s": 5.0}
+# The lockstep simulator steps without a command after lockstep_timeout_s of wall time (0.2 s by
+# default); a controller starved of CPU that long on a loaded 2-core machine then misses ticks, and the
+# thrust held or zeroed by the watchdog carries the robot (seen: a held push resisted at 0.06 m/s drift
+# idle, 0.13 m/s with four busy processes beside it). These tests measure the controller, not that.
+SIM_PARAMS = {"lockstep_timeout_s": 5.0}
 
 
 def _mean_vx(probe, t0, t1):
@@ -61,7 +66,7 @@ def _start(stack, probe, trained_bundle, **cmd):
         timeout=60,
         what="apc_node subscribed to the probe's /cmd_vel",
     )
-    sim = stack.sim()
+    sim = stack.sim(**SIM_PARAMS)
     probe.wait_sim_time(0.5, timeout=120)
     wait_for(
         lambda: probe.latest("/odom") is not None and probe.latest("/apc/actuator_cmd") is not None,

@@ -21,7 +21,7 @@ class VelocityLoopConfig:
 
     velocity_gain_n_per_mps: tuple[float, float, float] = (150.0, 150.0, 150.0)
     velocity_integral_n_per_m: tuple[float, float, float] = (150.0, 150.0, 150.0)
-    velocity_integral_limit_n: float = 60.0
+    velocity_integral_limit_n: tuple[float, float, float] = (100.0, 100.0, 60.0)  # per axis, as force_limit_n
     # Quadratic drag feed-forward F = c |v| v: the trunk's box (0.5 rho s_j s_k, the fluid model) plus legs.
     drag_n_s2_per_m2: tuple[float, float, float] = (35.0, 90.0, 130.0)
     disturbance_feedforward: float = 1.0  # fraction of the estimated disturbance force cancelled
@@ -33,9 +33,12 @@ class VelocityLoopConfig:
     level_rate_gain_nm_s: float = 30.0
     level_integral_nm_per_rad_s: float = 300.0
     level_integral_limit_nm: float = 40.0
-    # The demand is clipped to what the robot can hold (scripts/force_envelope.py), so that a command
-    # step far beyond it does not drive the allocation to the joint limits.
-    force_limit_n: tuple[float, float, float] = (100.0, 60.0, 60.0)
+    # The demand is clipped to what the robot can hold (scripts/force_envelope.py: more than 100 N in
+    # every direction), so that a command step far beyond it does not drive the allocation to the joint
+    # limits. Sideways 100 N: the legs' servos deflect under load and the allocated force falls short of
+    # the model's, so a held 50 N push needs a demand above 60 N (a 60 N cap left 0.13-0.17 m/s of
+    # drift). Vertical 60 N: 100 N tipped the robot under upward pushes (docs/findings.md).
+    force_limit_n: tuple[float, float, float] = (100.0, 100.0, 60.0)
     moment_limit_nm: tuple[float, float, float] = (60.0, 60.0, 60.0)
 
 
@@ -70,8 +73,8 @@ class BodyVelocityLoop:
         velocity_error = command[:, :3] - lin_vel_mps
         self.velocity_integral_n = np.clip(
             self.velocity_integral_n + np.asarray(cfg.velocity_integral_n_per_m) * velocity_error * dt,
-            -cfg.velocity_integral_limit_n,
-            cfg.velocity_integral_limit_n,
+            -np.asarray(cfg.velocity_integral_limit_n),
+            np.asarray(cfg.velocity_integral_limit_n),
         )
         force = (
             np.asarray(cfg.velocity_gain_n_per_mps) * velocity_error
