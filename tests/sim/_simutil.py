@@ -8,7 +8,7 @@ import mujoco
 import numpy as np
 
 from apc_common import robot_spec as spec
-from apc_sim import batched_env
+from apc_sim import batched_env, water
 from apc_sim.env_config import EnvConfig
 from apc_sim.world_processes import Scenario
 
@@ -82,3 +82,27 @@ def thruster_axis_world(model: mujoco.MjModel, data: mujoco.MjData, k: int) -> n
 
 def zeros_action(env) -> np.ndarray:
     return np.zeros((env.num_envs, spec.NUM_ACTIONS))
+
+
+def hand_fluid_wrench(
+    s, v, w, rho: float = water.WATER_DENSITY_KG_M3, mu: float = water.WATER_VISCOSITY_PA_S
+) -> tuple[np.ndarray, np.ndarray]:
+    """Eqs. (11)-(12) for a box of full sizes ``s`` written out axis by axis (independent of
+    water.paper_fluid_wrench): (force [N], torque [N m]) at body velocity ``v`` and rate ``w``."""
+    sx, sy, sz = s
+    d = (sx + sy + sz) / 3
+    force = np.array(
+        [
+            -0.5 * rho * sy * sz * abs(v[0]) * v[0] - 3 * math.pi * mu * d * v[0],
+            -0.5 * rho * sz * sx * abs(v[1]) * v[1] - 3 * math.pi * mu * d * v[1],
+            -0.5 * rho * sx * sy * abs(v[2]) * v[2] - 3 * math.pi * mu * d * v[2],
+        ]
+    )
+    torque = np.array(
+        [
+            -rho * sx * (sy**4 + sz**4) / 64 * abs(w[0]) * w[0] - math.pi * mu * d**3 * w[0],
+            -rho * sy * (sz**4 + sx**4) / 64 * abs(w[1]) * w[1] - math.pi * mu * d**3 * w[1],
+            -rho * sz * (sx**4 + sy**4) / 64 * abs(w[2]) * w[2] - math.pi * mu * d**3 * w[2],
+        ]
+    )
+    return force, torque

@@ -8,6 +8,8 @@ import pytest
 
 from apc_sim import model_builder, water
 
+from ._simutil import hand_fluid_wrench
+
 RHO, MU = water.WATER_DENSITY_KG_M3, water.WATER_VISCOSITY_PA_S
 BOX = np.array([0.8, 0.28, 0.18])  # full sizes, the trunk's
 
@@ -21,27 +23,6 @@ def _box_model(current=(0.0, 0.0, 0.0)) -> mujoco.MjModel:
     <body name="box"><freejoint/><geom type="box" size="{hx} {hy} {hz}" mass="30"/></body>
   </worldbody>
 </mujoco>""")
-
-
-def _hand_eqs(s, v, w, rho=RHO, mu=MU):
-    """Eqs. (11)-(12) written out axis by axis (independent of water.paper_fluid_wrench)."""
-    sx, sy, sz = s
-    d = (sx + sy + sz) / 3
-    force = np.array(
-        [
-            -0.5 * rho * sy * sz * abs(v[0]) * v[0] - 3 * math.pi * mu * d * v[0],
-            -0.5 * rho * sz * sx * abs(v[1]) * v[1] - 3 * math.pi * mu * d * v[1],
-            -0.5 * rho * sx * sy * abs(v[2]) * v[2] - 3 * math.pi * mu * d * v[2],
-        ]
-    )
-    torque = np.array(
-        [
-            -rho * sx * (sy**4 + sz**4) / 64 * abs(w[0]) * w[0] - math.pi * mu * d**3 * w[0],
-            -rho * sy * (sz**4 + sx**4) / 64 * abs(w[1]) * w[1] - math.pi * mu * d**3 * w[1],
-            -rho * sz * (sx**4 + sy**4) / 64 * abs(w[2]) * w[2] - math.pi * mu * d**3 * w[2],
-        ]
-    )
-    return force, torque
 
 
 def _rotation(quat):
@@ -73,7 +54,7 @@ def test_box_drag_matches_eqs_11_12(v_body, w_body):
     np.testing.assert_allclose(water.equivalent_box_sizes(model, 1), BOX, rtol=1e-9)
     force_body = rot.T @ data.qfrc_fluid[:3]
     torque_body = data.qfrc_fluid[3:6]
-    exp_force, exp_torque = _hand_eqs(BOX, v_body, w_body)
+    exp_force, exp_torque = hand_fluid_wrench(BOX, v_body, w_body)
     scale_f = max(np.abs(exp_force).max(), 1e-9)
     scale_t = max(np.abs(exp_torque).max(), 1e-9)
     assert np.abs(force_body - exp_force).max() <= 0.01 * scale_f, (force_body, exp_force)
@@ -102,7 +83,7 @@ def test_current_is_relative_velocity():
     model = _box_model(current)
     data = mujoco.MjData(model)
     mujoco.mj_forward(model, data)
-    exp_force, _ = _hand_eqs(BOX, -current, np.zeros(3))
+    exp_force, _ = hand_fluid_wrench(BOX, -current, np.zeros(3))
     np.testing.assert_allclose(data.qfrc_fluid[:3], exp_force, rtol=1e-9)
     assert np.all(np.sign(data.qfrc_fluid[:3]) == np.sign(current))
 

@@ -5,7 +5,9 @@ simulator node drives a batch of one through :meth:`BatchedAmphibiousEnv.step_co
 
 One policy step (50 Hz) = 4 physics steps (200 Hz). Per policy step, in this order:
   actions -> joint targets and thrust commands (robot_spec.action_to_commands)
-  -> thruster rotor lag per physics step, health applied -> disturbance wrench (xfrc_applied)
+  -> thruster rotor lag per physics step, health applied -> disturbance wrench (xfrc_applied; in the
+     shore world, EnvConfig.shore, plus every body's drag and buoyancy from apc_sim.shore, held over
+     the step, and collision detection off for the envs whose robot cannot reach the ground in it)
   -> mujoco.rollout over all envs and the 4 substeps (multi-threaded C)
   -> readings, reward terms (eqs. 6-10), termination -> world processes -> auto-reset -> observation.
 
@@ -29,7 +31,7 @@ import numpy as np
 
 from apc_common import observation
 from apc_common import robot_spec as spec
-from apc_sim import model_builder, reward
+from apc_sim import model_builder, reward, shore
 from apc_sim import world_processes as world
 from apc_sim.env_config import MAX_LATENCY_STEPS, EnvConfig, PlantRandomisation
 from apc_sim.thrusters import ThrusterBank
@@ -99,10 +101,15 @@ class BatchedAmphibiousEnv:
         self.num_envs = int(num_envs)
         self.rng = np.random.default_rng(seed)
 
-        self.model = model_builder.build_model(self.cfg.spawn_height_m)
+        self.model = model_builder.build_model(self.cfg.spawn_height_m, self.cfg.shore)
         self._nominal_qpos = model_builder.nominal_qpos(self.model)
         self.buoyancy_n = apply_medium(self.model, self.cfg.water, self._nominal_qpos)
         m = self.model
+        self._shore = self.cfg.shore
+        if self._shore is not None:
+            # The shore world computes drag and buoyancy itself (apc_sim.shore, through xfrc_applied).
+            m.opt.density = m.opt.viscosity = 0.0
+            m.opt.wind[:] = 0.0
         variation = self.cfg.plant_variation_in_force
         # The fixed plant's mass, drag and centre of buoyancy are in the model itself (the same for
         # every env: exact, and nothing to do per step); the random draws get copies of it.
@@ -111,7 +118,7 @@ class BatchedAmphibiousEnv:
             m.site_pos[m.site("cob").id] += np.asarray(variation.cob_offset_m, float)
         if variation.mass_scale != 1.0:
             self.buoyancy_n = buoyant_force_n(m, self.cfg.water)
-        if not self.cfg.floor_contact:
+        if not (self.cfg.floor_contact or self._shore is not None):
             m.opt.disableflags |= mujoco.mjtDisableBit.mjDSBL_CONTACT
         self._trunk_id = m.body(spec.TRUNK_BODY).id
         self.nthread = int(nthread) if nthread else default_nthread()
@@ -133,7 +140,19 @@ class BatchedAmphibiousEnv:
         ncontrol = mujoco.mj_stateSize(m, _CONTROL_SPEC)
         self.state = np.tile(self._state_template, (n, 1))
         self._control = np.zeros((n, sub, ncontrol))
-        self._control[:, :, model_builder.BUOYANCY_ACTUATOR_INDEX] = self.buoyancy_n
+        # The fully submerged buoyant force per env [N]: the buoyancy actuator's control in open water.
+        self._buoyancy_total_n = np.full(n, self.buoyancy_n)
+        if self._shore is None:
+            self._control[:, :, model_builder.BUOYANCY_ACTUATOR_INDEX] = self.buoyancy_n
+        else:
+            self._shore_bodies = shore.body_water_model(m)
+            self._shore_kinematics = shore.BodyStateReader(m, m.site("cob").id)
+            self._shore_geoms = shore.geom_bounds(m)
+            # Envs whose robot cannot reach the ground within a step run a twin model with collision
+            # detection off (the same physics: no contact could arise), as in open water.
+            self._contact_free_twins: dict[int, mujoco.MjModel] = {}
+            self.contact_gating = True
+            self._xfrc_all = slice(m.nu + 6, m.nu + 6 * m.nbody)  # every body but the world
         xfrc_start = m.nu + 6 * self._trunk_id
         self._xfrc_force = slice(xfrc_start, xfrc_start + 3)
         self._xfrc_torque = slice(xfrc_start + 3, xfrc_start + 6)
@@ -260,7 +279,9 @@ class BatchedAmphibiousEnv:
                 (float(self.plant_model_scales[i, 0]), float(self.plant_model_scales[i, 1]))
             )
             self._models[i] = model
-            self._control[i, :, model_builder.BUOYANCY_ACTUATOR_INDEX] = buoyancy + self.plant_buoyancy_offset_n[i]
+            self._buoyancy_total_n[i] = buoyancy + self.plant_buoyancy_offset_n[i]
+            if self._shore is None:
+                self._control[i, :, model_builder.BUOYANCY_ACTUATOR_INDEX] = self._buoyancy_total_n[i]
             net = buoyancy + self.plant_buoyancy_offset_n[i] - weight
             self.plant_buoyancy_imbalance_n[i] = net - self._nominal_net_buoyancy_n
         # Latency L = 4 k + m substeps: substep s runs the command sent k steps ago, or k + 1 for s < m.
@@ -272,7 +293,7 @@ class BatchedAmphibiousEnv:
         """A uniform water current [m/s] (world frame) from the next step on, in every env's model."""
         current = tuple(float(c) for c in current_mps)
         self.cfg.water.current_mps = current
-        if self.cfg.water.enabled:
+        if self.cfg.water.enabled and self._shore is None:
             for model, _, _ in self._variant_models.values():
                 model.opt.wind[:] = current
 
@@ -332,6 +353,7 @@ class BatchedAmphibiousEnv:
         "thruster_time_constant_s",
         "episode_length_s",
         "plant_variation",
+        "shore",
     )
 
     @classmethod
@@ -513,11 +535,22 @@ class BatchedAmphibiousEnv:
         # Disturbance: a world-frame force at a trunk point -> force + moment about the trunk's COM.
         rot = observation.quat_wxyz_to_rotmat(self.state[:, self._qpos][:, 3:7])
         lever_world = np.einsum("nij,nj->ni", rot, self.disturbance_point_body_m)
-        ctrl[:, :, self._xfrc_force] = self.disturbance_force_world_n[:, None, :]
-        ctrl[:, :, self._xfrc_torque] = np.cross(lever_world, self.disturbance_force_world_n)[:, None, :]
+        if self._shore is None:
+            ctrl[:, :, self._xfrc_force] = self.disturbance_force_world_n[:, None, :]
+            ctrl[:, :, self._xfrc_torque] = np.cross(lever_world, self.disturbance_force_world_n)[:, None, :]
+        models = self._models
+        if self._shore is not None:
+            states = self._shore_kinematics(self.state[:, self._qpos], self.state[:, self._qvel])
+            force, torque, _ = self._shore_wrenches(states)
+            force[:, self._trunk_id - 1] += self.disturbance_force_world_n
+            torque[:, self._trunk_id - 1] += np.cross(lever_world, self.disturbance_force_world_n)
+            ctrl[:, :, self._xfrc_all] = np.concatenate([force, torque], axis=-1).reshape(self.num_envs, 1, -1)
+            if self.contact_gating:
+                near = shore.may_touch_ground(self._shore_geoms, states, self._shore, spec.POLICY_DT_S)
+                models = [m if t else self._contact_free_twin(m) for m, t in zip(models, near)]
 
         self._rollout.rollout(
-            self._models,
+            models,
             self._datas,
             self.state,
             ctrl,
@@ -635,6 +668,42 @@ class BatchedAmphibiousEnv:
             raise ValueError(f"commands must be 4 finite numbers, got {commands}")
         self.commands[env_ids] = commands
         self._update_observation()
+
+    def _contact_free_twin(self, model: mujoco.MjModel) -> mujoco.MjModel:
+        """``model`` with collision detection off (made once per model)."""
+        twin = self._contact_free_twins.get(id(model))
+        if twin is None:
+            twin = copy.deepcopy(model)
+            twin.opt.disableflags |= mujoco.mjtDisableBit.mjDSBL_CONTACT
+            self._contact_free_twins[id(model)] = twin
+        return twin
+
+    def _shore_wrenches(self, states: shore.BodyStates | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """The shore world's water wrenches on every body (N, nbody - 1, 3) and their submerged fractions
+        (N, nbody - 1) at the current state (its bodies' ``states`` if given). Called once per policy
+        step, the wrenches are held over its substeps (a 50 Hz update of drag and buoyancy)."""
+        if states is None:
+            states = self._shore_kinematics(self.state[:, self._qpos], self.state[:, self._qvel])
+        water, variation = self.cfg.water, self.cfg.plant_variation_in_force
+        drag_scale = variation.drag_scale * self.plant_model_scales[:, 1]
+        return shore.water_wrenches(
+            self._shore_bodies,
+            states,
+            self._buoyancy_total_n,
+            water.density_kg_m3 * drag_scale,
+            water.viscosity_pa_s * drag_scale,
+            water.current_mps,
+            self._shore.surface_height_m,
+        )
+
+    @property
+    def submerged_fraction(self) -> np.ndarray:
+        """(num_envs,) the true submerged fraction of each whole robot (volume-weighted over its bodies):
+        1 in open water, from the bodies' depths in the shore world."""
+        if self._shore is None:
+            return np.ones(self.num_envs) if self.cfg.water.enabled else np.zeros(self.num_envs)
+        _, _, fraction = self._shore_wrenches()
+        return shore.robot_submerged_fraction(self._shore_bodies, fraction)
 
     @property
     def qpos(self) -> np.ndarray:

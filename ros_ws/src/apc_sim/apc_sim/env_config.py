@@ -7,6 +7,7 @@ from dataclasses import asdict, dataclass, field, fields
 
 from apc_common import robot_spec as spec
 from apc_sim import reward
+from apc_sim.shore import ShoreConfig
 from apc_sim.water import WaterConfig
 
 
@@ -237,9 +238,17 @@ class EnvConfig:
     # sees it, and the student and predictor learn to estimate it, like any steady push. Off = the
     # external disturbance alone (the paper's privileged force).
     privileged_buoyancy_imbalance: bool = False
+    # The world: None = open water (the pool, MuJoCo's global fluid model). A ShoreConfig = the shore
+    # world (apc_sim.shore): dry land, a slope and deep water below a surface, per-body buoyancy and
+    # drag scaled by each body's submerged fraction, floor contact always on. Needs water enabled.
+    shore: ShoreConfig | None = None
 
     def __post_init__(self) -> None:
-        for name, cls in (("plant_variation", PlantVariation), ("plant_randomisation", PlantRandomisation)):
+        for name, cls in (
+            ("plant_variation", PlantVariation),
+            ("plant_randomisation", PlantRandomisation),
+            ("shore", ShoreConfig),
+        ):
             value = getattr(self, name)
             if isinstance(value, dict):
                 try:
@@ -264,6 +273,13 @@ class EnvConfig:
             value = getattr(self, name)
             if value is not None and not isinstance(value, cls):
                 raise ValueError(f"{name} must be a {cls.__name__}, a dict of its fields or None, got {value!r}")
+        if self.shore is not None:
+            if not isinstance(self.shore, ShoreConfig):
+                raise ValueError(f"shore must be a ShoreConfig, a dict of its fields or None, got {self.shore!r}")
+            self.shore.validate()
+            self.shore.check_spawn(self.spawn_height_m)
+            if not self.water.enabled:
+                raise ValueError("shore needs water.enabled (land alone is water.enabled=False with floor_contact)")
         variation, randomisation = self.plant_variation_in_force, self.plant_randomisation_in_force
         variation.validate()
         randomisation.validate()

@@ -11,6 +11,7 @@ import mujoco
 import numpy as np
 
 from apc_common import robot_spec as spec
+from apc_sim.shore import ShoreConfig, floor_mjcf
 
 #: Indices into ``model.actuator`` / ``data.ctrl``: 12 joint PD actuators, 4 thrusters, 1 buoyancy.
 JOINT_ACTUATOR_SLICE = slice(0, spec.NUM_JOINTS)
@@ -75,8 +76,14 @@ def _leg_xml(leg: str) -> str:
       </body>"""
 
 
-def build_mjcf(spawn_height_m: float = 2.0) -> str:
-    """Return the robot-in-a-pool MJCF as a string (medium set later by :func:`apc_sim.water.apply_medium`)."""
+_POOL_FLOOR = '<geom name="floor" type="plane" size="50 50 0.1" contype="0" conaffinity="1"/>'
+
+
+def build_mjcf(spawn_height_m: float = 2.0, shore: ShoreConfig | None = None) -> str:
+    """Return the robot-in-a-pool MJCF as a string (medium set later by :func:`apc_sim.water.apply_medium`);
+    with ``shore``, the shore world's ground (:func:`apc_sim.shore.floor_mjcf`) replaces the pool floor."""
+    floor = _POOL_FLOOR if shore is None else floor_mjcf(shore)
+    spawn_x_m = 0.0 if shore is None else shore.spawn_x_m
     legs = "".join(_leg_xml(leg) for leg in spec.LEG_NAMES)
     joint_actuators = "\n".join(
         f'    <position name="{name}" joint="{name}" kp="{spec.JOINT_KP_NM_PER_RAD}" '
@@ -102,9 +109,9 @@ def build_mjcf(spawn_height_m: float = 2.0) -> str:
     <geom contype="1" conaffinity="0" friction="0.8 0.02 0.01"/>
   </default>
   <worldbody>
-    <geom name="floor" type="plane" size="50 50 0.1" contype="0" conaffinity="1"/>
+    {floor}
     <site name="world_origin" pos="0 0 0" size="0.01"/>
-    <body name="{spec.TRUNK_BODY}" pos="0 0 {spawn_height_m}">
+    <body name="{spec.TRUNK_BODY}" pos="{spawn_x_m:.12g} 0 {spawn_height_m}">
       <freejoint name="root"/>
       <geom name="trunk_box" type="box" size="{sx} {sy} {sz}" mass="{spec.TRUNK_MASS_KG}"/>
       <site name="imu" pos="0 0 0" size="0.01"/>
@@ -124,9 +131,10 @@ def build_mjcf(spawn_height_m: float = 2.0) -> str:
 """
 
 
-def build_model(spawn_height_m: float = 2.0) -> mujoco.MjModel:
-    """Compile the robot model (joint angles are absolute: 0 = straight leg, as on Unitree robots)."""
-    return mujoco.MjModel.from_xml_string(build_mjcf(spawn_height_m))
+def build_model(spawn_height_m: float = 2.0, shore: ShoreConfig | None = None) -> mujoco.MjModel:
+    """Compile the robot model (joint angles are absolute: 0 = straight leg, as on Unitree robots), in the
+    pool or, with ``shore``, in the shore world."""
+    return mujoco.MjModel.from_xml_string(build_mjcf(spawn_height_m, shore))
 
 
 def nominal_qpos(model: mujoco.MjModel) -> np.ndarray:

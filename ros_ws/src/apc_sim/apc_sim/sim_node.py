@@ -80,6 +80,7 @@ CLOCK_QOS = QoSProfile(
 )
 
 MODES = ("lockstep", "realtime")
+WORLDS = ("open_water", "shore")
 #: The command subscription: reliable with a deep queue, so that a flood of rogue messages on the topic
 #: (rejected cheaply, one by one) cannot push the controller's command for the tick out before it is taken.
 COMMAND_SUBSCRIPTION_QOS = QoSProfile(
@@ -149,6 +150,22 @@ PARAMETERS: tuple[Parameter, ...] = (
     Parameter("seed", 0, "seed of the world processes, initial state and noise (reset re-seeds)", read_only=True),
     Parameter("scenario_file", "", "YAML/JSON scenario (Scenario.from_dict keys); '' = none", read_only=True),
     Parameter("water_enabled", True, "water (fluid forces, buoyancy); false = land with a floor", read_only=True),
+    Parameter(
+        "world",
+        "open_water",
+        "'open_water' (the pool, or land with water_enabled false) or 'shore' (dry land for x <= 1 m, a "
+        "17 deg slope into water 2 m deep: apc_sim.shore)",
+        read_only=True,
+    ),
+    Parameter(
+        "shore_spawn_x_m",
+        0.0,
+        "shore world: the trunk's x at start and reset [m] (dry land up to 1 m, the waterline near 1.3 m, "
+        "the deep floor from about 7.9 m), placed standing height above the ground there",
+        low=-40.0,
+        high=40.0,
+        read_only=True,
+    ),
     Parameter("publish_ground_truth", True, "publish sim/ground_truth"),
     Parameter("publish_tf", True, "publish /tf every tick (odom -> base_link and every leg joint)"),
     Parameter("publish_markers", True, "publish sim/markers every tick (thrust and true disturbance arrows)"),
@@ -255,6 +272,9 @@ class SimNode(Node):
             raise ValueError(f"parameter mode must be one of {MODES}, got {self.mode!r}")
         self.seed = int(g("seed").value)
         variation = plant_variation_from_parameters({name: g(name).value for name in PLANT_PARAMETERS})
+        self.world = g("world").value
+        if self.world not in WORLDS:
+            raise ValueError(f"parameter world must be one of {WORLDS}, got {self.world!r}")
         cfg = make_sim_env_config(
             g("disturbance_max_n").value,
             g("fault_probability").value,
@@ -262,6 +282,7 @@ class SimNode(Node):
             g("noise_enabled").value,
             g("water_enabled").value,
             None if variation.is_nominal() else variation,
+            shore_spawn_x_m=g("shore_spawn_x_m").value if self.world == "shore" else None,
         )
         scenario_file = g("scenario_file").value
         # No scenario: random processes per the parameters (both off by default), no random commands.
@@ -303,7 +324,8 @@ class SimNode(Node):
 
         self.get_logger().info(
             f"sim_node started: mode={self.mode}, physics_dt={spec.PHYSICS_DT_S} s, tick={spec.POLICY_DT_S} s, "
-            f"water={'on' if cfg.water.enabled else 'off'}, noise={'on' if cfg.noise.enabled else 'off'}, "
+            f"world={self.world}, water={'on' if cfg.water.enabled else 'off'}, "
+            f"noise={'on' if cfg.noise.enabled else 'off'}, "
             f"disturbance_max_n={cfg.disturbance_max_n}, fault_probability={cfg.fault_probability}, "
             f"seed={self.seed}, scenario={scenario_file or 'none'}, "
             f"plant={_describe_plant(variation)}"

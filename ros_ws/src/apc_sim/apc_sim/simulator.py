@@ -20,6 +20,7 @@ from apc_common import robot_spec as spec
 from apc_sim import world_processes as world
 from apc_sim.batched_env import BatchedAmphibiousEnv, Readings
 from apc_sim.env_config import EnvConfig, NoiseConfig, PlantVariation
+from apc_sim.shore import SPAWN_CLEARANCE_M, ShoreConfig, ground_height_m
 from apc_sim.water import WaterConfig
 
 
@@ -30,9 +31,21 @@ def make_sim_env_config(
     noise_enabled: bool = True,
     water_enabled: bool = True,
     plant_variation: PlantVariation | None = None,
+    shore_spawn_x_m: float | None = None,
 ) -> EnvConfig:
     """The simulator's EnvConfig: training's defaults, no auto-reset, random processes and the plant
-    variation (None: the nominal robot) as given."""
+    variation (None: the nominal robot) as given. ``shore_spawn_x_m``: the shore world
+    (:class:`apc_sim.shore.ShoreConfig`'s defaults) with the trunk spawned there [m], its legs'
+    reach plus a margin above the ground under it; None: open water (or land without water)."""
+    shore = None
+    spawn = {}
+    if shore_spawn_x_m is not None:
+        if not water_enabled:
+            raise ValueError("the shore world has water: it cannot be combined with water_enabled false")
+        shore = ShoreConfig(spawn_x_m=float(shore_spawn_x_m))
+        shore.validate()
+        xs = shore.spawn_x_m + np.linspace(-0.5, 0.5, 11)  # the footprint checked by ShoreConfig.check_spawn
+        spawn["spawn_height_m"] = float(ground_height_m(shore, xs).max()) + SPAWN_CLEARANCE_M + 0.05
     cfg = EnvConfig(
         episode_length_s=1e9,  # never truncates
         termination_angle_rad=10.0,  # |roll|, |pitch| never exceed it: never terminates
@@ -42,6 +55,8 @@ def make_sim_env_config(
         fault_probability=float(fault_probability),
         floor_contact=not water_enabled,  # on land the robot needs the floor
         plant_variation=plant_variation,
+        shore=shore,
+        **spawn,
     )
     cfg.validate()
     return cfg
