@@ -40,6 +40,7 @@ def test_robot_started_over_deep_water_floats(stack, probe):
     position, tilt = _settled_pose(stack, probe, shore_spawn_x_m=12.0)
     print(f"trunk at z {position[:, 2].mean():.3f} m (surface {shore.surface_height_m} m), tilt {tilt:.3f} rad")
     assert position[:, 2].max() < shore.surface_height_m  # under the surface
-    assert position[:, 2].min() > shore.deep_floor_z_m + 0.6  # not sunk to the floor
+    # not resting on the floor: standing there, the trunk is about 0.40 m above it (the land test)
+    assert position[:, 2].min() > shore.deep_floor_z_m + 0.45
     assert np.ptp(position[:, 2]) < 0.05  # neutrally buoyant: hardly moves
     assert tilt < 0.2

@@ -77,13 +77,16 @@ class ShoreConfig:
     def check_spawn(self, spawn_height_m: float, clearance_m: float = SPAWN_CLEARANCE_M) -> None:
         """ValueError unless a trunk spawned at (spawn_x_m, 0, spawn_height_m) is at least ``clearance_m``
         above the ground within 0.5 m of it along x (the nominal legs reach about 0.53 m down)."""
-        xs = self.spawn_x_m + np.linspace(-0.5, 0.5, 11)
-        ground = float(ground_height_m(self, xs).max())
+        ground = self.ground_under_spawn_m()
         if not spawn_height_m >= ground + clearance_m:
             raise ValueError(
                 f"spawn_height_m {spawn_height_m} puts the robot into the shore's ground (at z = {ground:.3g} m "
                 f"near x = {self.spawn_x_m} m): it must be at least {clearance_m} m above it"
             )
+
+    def ground_under_spawn_m(self) -> float:
+        """The highest ground [m] within 0.5 m along x of the spawn point (the robot's footprint)."""
+        return float(ground_height_m(self, self.spawn_x_m + np.linspace(-0.5, 0.5, 11)).max())
 
     @property
     def deep_floor_z_m(self) -> float:

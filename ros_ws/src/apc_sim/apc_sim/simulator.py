@@ -20,7 +20,7 @@ from apc_common import robot_spec as spec
 from apc_sim import world_processes as world
 from apc_sim.batched_env import BatchedAmphibiousEnv, Readings
 from apc_sim.env_config import EnvConfig, NoiseConfig, PlantVariation
-from apc_sim.shore import SPAWN_CLEARANCE_M, ShoreConfig, ground_height_m
+from apc_sim.shore import SPAWN_CLEARANCE_M, ShoreConfig
 from apc_sim.water import WaterConfig
 
 
@@ -44,8 +44,7 @@ def make_sim_env_config(
             raise ValueError("the shore world has water: it cannot be combined with water_enabled false")
         shore = ShoreConfig(spawn_x_m=float(shore_spawn_x_m))
         shore.validate()
-        xs = shore.spawn_x_m + np.linspace(-0.5, 0.5, 11)  # the footprint checked by ShoreConfig.check_spawn
-        spawn["spawn_height_m"] = float(ground_height_m(shore, xs).max()) + SPAWN_CLEARANCE_M + 0.05
+        spawn["spawn_height_m"] = shore.ground_under_spawn_m() + SPAWN_CLEARANCE_M + 0.05
     cfg = EnvConfig(
         episode_length_s=1e9,  # never truncates
         termination_angle_rad=10.0,  # |roll|, |pitch| never exceed it: never terminates
