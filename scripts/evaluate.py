@@ -46,7 +46,7 @@ from apc_controller.evaluation.evaluate import (
     evaluate_tracking,
 )
 from apc_controller.evaluation.metrics import TRACKING_TERMS
-from apc_controller.learning.bundle import MANIFEST_FILE, PolicyBundle, is_estimator_only
+from apc_controller.learning.bundle import MANIFEST_FILE, PolicyBundle, swimming_policies
 from apc_controller.learning.config import KNOWN_CONFIGS, apply_override, make_config
 
 REPO = Path(__file__).resolve().parents[1]
@@ -213,11 +213,7 @@ def main() -> int:
         except (ValueError, FileNotFoundError) as error:
             parser.error(str(error))
 
-    names = (
-        args.policies
-        if args.policies is not None
-        else sorted(p.name for p in args.root.iterdir() if (p / MANIFEST_FILE).exists() and not is_estimator_only(p))
-    )
+    names = args.policies if args.policies is not None else swimming_policies(args.root)
     if args.report_only:
         results = {}
         for name in names:

@@ -34,7 +34,7 @@ from apc_controller.allocation.controller import ESTIMATOR_BUNDLE
 from apc_controller.evaluation import paper, paper_figures, paper_report
 from apc_controller.evaluation.path_following import PathFollowingProtocol, evaluate_path_following
 from apc_controller.evaluation.policies import load_policy
-from apc_controller.learning.bundle import MANIFEST_FILE, is_estimator_only
+from apc_controller.learning.bundle import MANIFEST_FILE, swimming_policies
 
 REPO = Path(__file__).resolve().parents[1]
 #: Table II's rows in the paper's column order, then the other shipped bundles and the model-based
@@ -46,7 +46,7 @@ APC, PPO = "apc32", "ppo"  # the pair the figures compare
 
 def default_names(root: Path) -> list[str]:
     """The paper's rows, every other shipped policy bundle, and the allocation controller."""
-    shipped = sorted(p.name for p in root.iterdir() if (p / MANIFEST_FILE).is_file() and not is_estimator_only(p))
+    shipped = swimming_policies(root)
     names = [n for n in DEFAULT_ROWS if n in shipped] + [n for n in shipped if n not in DEFAULT_ROWS]
     if (root / ESTIMATOR_BUNDLE / MANIFEST_FILE).is_file():
         names.append(ALLOCATION)

@@ -24,7 +24,7 @@ from pathlib import Path
 
 from apc_controller.evaluation.policies import load_policy
 from apc_controller.evaluation.robustness import evaluate_robustness, nominal_weight_n, perturbations
-from apc_controller.learning.bundle import MANIFEST_FILE, is_estimator_only
+from apc_controller.learning.bundle import MANIFEST_FILE, swimming_policies
 
 REPO = Path(__file__).resolve().parents[1]
 RESULTS_FILE = "robustness.json"
@@ -111,7 +111,7 @@ def main() -> int:
     args = parser.parse_args()
     if args.episodes < 2:
         parser.error("--episodes must be at least 2 (an interval needs two episodes)")
-    bundles = sorted(p.name for p in args.root.iterdir() if (p / MANIFEST_FILE).exists() and not is_estimator_only(p))
+    bundles = swimming_policies(args.root)
     if not args.report_only:
         names = args.policies if args.policies is not None else bundles
         for name in names:

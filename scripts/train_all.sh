@@ -1,7 +1,7 @@
 #!/usr/bin/env bash
-# The whole pipeline that produced policies/: APC (latent 32, 16, 64), APC w/o Re, apc32 with the paper's
-# student, and the PPO baseline, as two parallel lanes of single-threaded processes (faster in total on
-# 2 cores than one 2-thread run).
+# The pipeline of most of policies/: APC (latent 32, 16, 64), APC w/o Re, apc32 with the paper's
+# student, the PPO baseline and the land gait, as two parallel lanes of single-threaded processes
+# (faster in total on 2 cores than one 2-thread run).
 # Budgets are wall-time minutes on this project's 2-core machine (see policies/README.md).
 # Usage: bash scripts/train_all.sh [extra train.py args]   (after bash scripts/setup.sh)
 set -euo pipefail
@@ -24,6 +24,7 @@ T="python scripts/train.py --threads 1 --quiet"
   $T --config ppo --stage1-minutes "${APC_STAGE1_MIN:-70}" "$@"   # the same 5000 iterations
   $T --config apc64 --stage1-minutes "${APC_ABLATION_STAGE1_MIN:-15}" "$@"   # stage 2: 300 iterations
   $T --config apc16 --stage1-minutes "${APC_ABLATION_STAGE1_MIN:-15}" "$@"   # stage 2: 300 iterations
+  $T --config walk "$@"   # the land gait: 1200 PPO iterations, no stage 2 (capped at 100 min)
 ) > runs/lane_b.log 2>&1 &
 wait
 echo "[train_all] done"

@@ -3,7 +3,10 @@
 from __future__ import annotations
 
 import json
+import os
 import shutil
+import subprocess
+import sys
 from pathlib import Path
 
 import numpy as np
@@ -12,7 +15,7 @@ import torch
 from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
 
 from apc_common.observation import HISTORY_LENGTH, OBS_DIM, PRIVILEGED_DIM
-from apc_controller.learning.bundle import BundleError, PolicyBundle
+from apc_controller.learning.bundle import BundleError, PolicyBundle, is_land_gait
 from apc_controller.learning.models import Predictor, StudentEncoder, TeacherEncoder
 
 REPO = Path(__file__).resolve().parents[2]
@@ -256,7 +259,7 @@ def test_interface_or_robot_mismatch_is_refused_naming_the_difference(smoke_bund
         PolicyBundle(bundle)
 
 
-@pytest.mark.parametrize("name", ["apc32", "apc32_paper_student", "ppo"])
+@pytest.mark.parametrize("name", ["apc32", "apc32_paper_student", "ppo", "walk"])
 def test_shipped_policies_load_and_act(name):
     path = REPO / "policies" / name
     if not (path / "manifest.json").exists():
@@ -272,7 +275,7 @@ def test_shipped_policies_are_small():
         if (REPO / "policies").exists()
         else 0
     )
-    assert total < 5 * 1024 * 1024
+    assert total < 6 * 1024 * 1024  # eight swimming bundles, the land gait, their tables and ONNX exports
 
 
 def test_fault_evaluation_splits_failures_by_how_hard_the_thruster_worked(smoke_bundles):
@@ -628,3 +631,22 @@ def test_whole_pipeline_gives_stage2_its_own_torch_threads(tmp_path):
         assert result.returncode == 0, result.stderr[-2000:]
         recorded = json.loads((out / "manifest.json").read_text())["machine"]
         assert (recorded["torch_threads_stage1"], recorded["torch_threads_stage2"]) == expected
+
+
+def test_the_land_gait_trains_and_exports_a_walking_bundle(tmp_path):
+    """``train.py --config walk --smoke``: PPO on dry land, one stage, a bundle that records
+    its task (so the swimming evaluations leave it out) and acts."""
+    out = tmp_path / "walk"
+    result = subprocess.run(
+        [sys.executable, str(REPO / "scripts" / "train.py"), "--config", "walk", "--smoke", "--quiet"]
+        + ["--runs", str(tmp_path / "runs"), "--export", str(out), "--threads", "1"],
+        capture_output=True,
+        text=True,
+        timeout=240,
+        env={**os.environ, "OMP_NUM_THREADS": "1"},
+    )
+    assert result.returncode == 0, result.stderr[-2000:]
+    bundle = PolicyBundle(out)
+    assert is_land_gait(bundle.manifest) and bundle.student is None
+    assert bundle.manifest["config"]["stage1"]["env_overrides"]["water"] == {"enabled": False}
+    assert np.all(np.isfinite(bundle.controller(2).step(np.zeros((2, OBS_DIM))).actions))

@@ -52,8 +52,9 @@ def _first_truth(probe, predicate, what):
     return wait_for(find, timeout=60, what=what)
 
 
-def _start(stack, probe, trained_bundle, **cmd):
-    """Bring up controller and simulator, then reset both once every participant has matched.
+def _start(stack, probe, trained_bundle, sim_params: dict | None = None, **cmd):
+    """Bring up controller and simulator (``SIM_PARAMS`` and ``sim_params``), then reset both once every
+    participant has matched.
 
     DDS discovery takes seconds here while lockstep runs at several times real time, so without the
     reset the first seconds of sim time would be missed by the probe (or run on a zero command).
@@ -66,7 +67,7 @@ def _start(stack, probe, trained_bundle, **cmd):
         timeout=60,
         what="apc_node subscribed to the probe's /cmd_vel",
     )
-    sim = stack.sim(**SIM_PARAMS)
+    sim = stack.sim(**{**SIM_PARAMS, **(sim_params or {})})
     probe.wait_sim_time(0.5, timeout=120)
     wait_for(
         lambda: probe.latest("/odom") is not None and probe.latest("/apc/actuator_cmd") is not None,

@@ -29,3 +29,13 @@ def test_robot_falls_and_rests_on_the_floor(make_env):
     assert np.linalg.norm(env.state[0, env._qvel][:3]) < 0.05  # at rest
     assert np.ptp(heights[-50:]) < 0.01
     assert np.all(data.qfrc_fluid == 0.0)
+
+
+def test_the_simulators_land_spawns_the_robot_standing_not_dropped():
+    from apc_sim.shore import SPAWN_CLEARANCE_M
+    from apc_sim.simulator import make_sim_env_config
+
+    land = make_sim_env_config(water_enabled=False)
+    assert land.floor_contact and not land.water.enabled
+    assert SPAWN_CLEARANCE_M <= land.spawn_height_m <= SPAWN_CLEARANCE_M + 0.1  # the feet just above the floor
+    assert make_sim_env_config().spawn_height_m == 2.0  # open water: far above the pool floor

@@ -458,3 +458,21 @@ def test_open_water_world_reports_full_submersion(make_env):
     env = make_env(2)
     np.testing.assert_array_equal(env.submerged_fraction, [1.0, 1.0])
     assert env._shore is None and env.model.opt.density == RHO
+
+
+def test_thrust_scales_with_the_thighs_depth(make_env):
+    """Full forward thrust moves a robot in the deep water, and does nothing to one standing on the dry
+    land (the rotors still report their force, as a real ESC would)."""
+    deep = ShoreConfig(spawn_x_m=ShoreConfig().slope_end_x_m + 5.0)
+    for cfg, moves in (
+        (quiet_cfg(shore=deep, spawn_height_m=deep.surface_height_m - 1.0, termination_angle_rad=3.0), True),
+        (quiet_cfg(shore=ShoreConfig(), spawn_height_m=0.56, termination_angle_rad=3.0), False),
+    ):
+        env = make_env(2, cfg)
+        actions = zeros_action(env)
+        actions[0, :4] = 1.0  # robot 0 thrusts, robot 1 does not
+        for _ in range(STEPS_PER_S):
+            env.step(actions)
+        apart_m = np.linalg.norm(env.qpos[0, :3] - env.qpos[1, :3])
+        assert (apart_m > 0.1) if moves else (apart_m == 0.0), apart_m
+        assert env.thrusters.feedback_n[0] == pytest.approx(np.full(4, spec.THRUST_MAX_N), rel=0.01)

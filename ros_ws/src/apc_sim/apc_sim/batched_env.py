@@ -9,7 +9,8 @@ One policy step (50 Hz) = 4 physics steps (200 Hz). Per policy step, in this ord
      shore world, EnvConfig.shore, plus every body's drag and buoyancy from apc_sim.shore, held over
      the step, and collision detection off for the envs whose robot cannot reach the ground in it)
   -> mujoco.rollout over all envs and the 4 substeps (multi-threaded C)
-  -> readings, reward terms (eqs. 6-10), termination -> world processes -> auto-reset -> observation.
+  -> readings, reward terms (eqs. 6-10, or the land gait's with EnvConfig.locomotion), termination
+  -> world processes -> auto-reset -> observation.
 
 The plant can differ from the nominal robot (``EnvConfig.plant_variation``, fixed) and be drawn anew
 for each env at every reset (``EnvConfig.plant_randomisation``): actuation latency (a FIFO of the
@@ -31,7 +32,7 @@ import numpy as np
 
 from apc_common import observation
 from apc_common import robot_spec as spec
-from apc_sim import model_builder, reward, shore
+from apc_sim import locomotion, model_builder, reward, shore
 from apc_sim import world_processes as world
 from apc_sim.env_config import MAX_LATENCY_STEPS, EnvConfig, PlantRandomisation
 from apc_sim.thrusters import ThrusterBank
@@ -46,6 +47,8 @@ _PLANT_STREAM = 1
 _VARIANT_TABLE_SEED = 20240527
 #: Depth of the command FIFO: a command k steps old with k up to MAX_LATENCY_STEPS, and the one before.
 _FIFO_DEPTH = MAX_LATENCY_STEPS + 2
+#: A foot touches the ground when the ground pushes on it with more than this [N].
+FOOT_CONTACT_FORCE_N = 1.0
 
 
 @dataclass
@@ -146,6 +149,8 @@ class BatchedAmphibiousEnv:
             self._control[:, :, model_builder.BUOYANCY_ACTUATOR_INDEX] = self.buoyancy_n
         else:
             self._shore_bodies = shore.body_water_model(m)
+            # Rows of the thrusters' thighs in the per-body arrays (bodies without the world).
+            self._thigh_rows = np.array([m.body(f"{leg}_thigh").id - 1 for leg in spec.LEG_NAMES])
             self._shore_kinematics = shore.BodyStateReader(m, m.site("cob").id)
             self._shore_geoms = shore.geom_bounds(m)
             # Envs whose robot cannot reach the ground within a step run a twin model with collision
@@ -171,6 +176,8 @@ class BatchedAmphibiousEnv:
         self.thrust_cmd_n = np.zeros((n, spec.NUM_THRUSTERS))
         self.nonfinite_action_count = 0
         self.instability_count = 0  # steps MuJoCo could not integrate (those envs were reset)
+        # The land gait's foot clocks: seconds each foot has been off the ground (EnvConfig.locomotion).
+        self.feet_air_time_s = np.zeros((n, len(spec.LEG_NAMES)))
         self.obs = np.zeros((n, observation.OBS_DIM), dtype=np.float32)
         self.privileged = np.zeros((n, observation.PRIVILEGED_DIM), dtype=np.float32)
         self.last_reward_terms: dict[str, np.ndarray] = {}
@@ -315,6 +322,7 @@ class BatchedAmphibiousEnv:
         "_prev_lin_vel_world",
         "_lin_accel_world",
         "_sensor_out",
+        "feet_air_time_s",
     )
 
     def get_state(self) -> dict:
@@ -469,6 +477,7 @@ class BatchedAmphibiousEnv:
         self.thrusters.reset(ids)
         self.episode_step[ids] = 0
         self.prev_actions[ids] = 0.0
+        self.feet_air_time_s[ids] = 0.0
         self.joint_targets_rad[ids] = spec.NOMINAL_JOINT_POS_RAD
         self.thrust_cmd_n[ids] = 0.0
         self.disturbance_force_world_n[ids] = 0.0
@@ -512,6 +521,7 @@ class BatchedAmphibiousEnv:
     def _step_physical(self, joint_targets: np.ndarray, thrusts: np.ndarray, actions: np.ndarray):
         ctrl = self._control
         target_change = joint_targets - self.joint_targets_rad
+        previous_actions = self.prev_actions
         self.joint_targets_rad = np.array(joint_targets, dtype=float)
         self.thrust_cmd_n = np.array(thrusts, dtype=float)
         self.prev_actions = np.array(actions, dtype=float)
@@ -531,7 +541,8 @@ class BatchedAmphibiousEnv:
         else:
             ctrl[:, :, model_builder.JOINT_ACTUATOR_SLICE] = joint_targets[:, None, :]
             self.thrusters.advance(self.thrust_cmd_n, spec.POLICY_SUBSTEPS, self._thrust_ctrl)
-        ctrl[:, :, model_builder.THRUSTER_ACTUATOR_SLICE] = self._thrust_ctrl
+        # A propeller in air pushes nothing: on land the rotors spin (and report it) to no effect.
+        ctrl[:, :, model_builder.THRUSTER_ACTUATOR_SLICE] = self._thrust_ctrl if self.cfg.water.enabled else 0.0
         # Disturbance: a world-frame force at a trunk point -> force + moment about the trunk's COM.
         rot = observation.quat_wxyz_to_rotmat(self.state[:, self._qpos][:, 3:7])
         lever_world = np.einsum("nij,nj->ni", rot, self.disturbance_point_body_m)
@@ -541,7 +552,9 @@ class BatchedAmphibiousEnv:
         models = self._models
         if self._shore is not None:
             states = self._shore_kinematics(self.state[:, self._qpos], self.state[:, self._qvel])
-            force, torque, _ = self._shore_wrenches(states)
+            force, torque, fraction = self._shore_wrenches(states)
+            # A thruster pushes in proportion to how far its thigh is under water (none in air).
+            ctrl[:, :, model_builder.THRUSTER_ACTUATOR_SLICE] *= fraction[:, None, self._thigh_rows]
             force[:, self._trunk_id - 1] += self.disturbance_force_world_n
             torque[:, self._trunk_id - 1] += np.cross(lever_world, self.disturbance_force_world_n)
             ctrl[:, :, self._xfrc_all] = np.concatenate([force, torque], axis=-1).reshape(self.num_envs, 1, -1)
@@ -567,18 +580,41 @@ class BatchedAmphibiousEnv:
         self.episode_step += 1
 
         true = self.true_readings()
-        terms = reward.reward_terms(
-            true.base_lin_vel_mps,
-            true.base_ang_vel_radps,
-            self.commands,
-            true.joint_torque_nm,
-            self._thrust_ctrl[:, -1],
-            target_change,
-            thrust_penalty=self.cfg.thrust_penalty,
-            precision_weight=self.cfg.precision_weight,
-            precision_sigma_mps=self.cfg.precision_sigma_mps,
-            precision_sigma_radps=self.cfg.precision_sigma_radps,
-        )
+        gait = self.cfg.locomotion
+        if gait is None:
+            terms = reward.reward_terms(
+                true.base_lin_vel_mps,
+                true.base_ang_vel_radps,
+                self.commands,
+                true.joint_torque_nm,
+                self._thrust_ctrl[:, -1],
+                target_change,
+                thrust_penalty=self.cfg.thrust_penalty,
+                precision_weight=self.cfg.precision_weight,
+                precision_sigma_mps=self.cfg.precision_sigma_mps,
+                precision_sigma_radps=self.cfg.precision_sigma_radps,
+            )
+            reward_total, r_vel, r_ang = terms["r_total"], terms["r_vel"], terms["r_ang"]
+        else:
+            touchdown, landed_after_s, self.feet_air_time_s = locomotion.update_air_time(
+                self.foot_contact, self.feet_air_time_s, spec.POLICY_DT_S
+            )
+            terms = locomotion.reward_terms(
+                gait,
+                true.base_lin_vel_mps,
+                true.base_ang_vel_radps,
+                observation.projected_gravity(true.quat_wxyz),
+                self.commands,
+                true.joint_torque_nm,
+                self._thrust_ctrl[:, -1],
+                actions - previous_actions,
+                touchdown,
+                landed_after_s,
+                self.trunk_height_m,
+                self.legs_touching,
+            )
+            reward_total = terms["total"]
+            r_vel, r_ang = reward.tracking_terms(true.base_lin_vel_mps, true.base_ang_vel_radps, self.commands)
         self.last_reward_terms = terms
         roll, pitch = observation.roll_pitch(true.quat_wxyz)
         # MuJoCo resets a diverging simulation to the model's initial state (time 0) and carries on: the
@@ -591,11 +627,13 @@ class BatchedAmphibiousEnv:
             | (np.abs(pitch) > self.cfg.termination_angle_rad)
             | unstable
         )
+        if gait is not None:
+            terminated |= locomotion.fell(gait, self.trunk_height_m)
         truncated = (self.episode_step >= self.cfg.episode_length_steps) & ~terminated
         done = terminated | truncated
         info = {
             "reward_terms": terms,
-            "tracking": reward.normalised_tracking(terms["r_vel"], terms["r_ang"]),
+            "tracking": reward.normalised_tracking(r_vel, r_ang),
             "episode_step": self.episode_step.copy(),
             "base_lin_vel_mps": true.base_lin_vel_mps,  # before any auto-reset
             "base_ang_vel_radps": true.base_ang_vel_radps,
@@ -609,7 +647,7 @@ class BatchedAmphibiousEnv:
         if ended.size:
             self._reset_envs(ended)
         self._update_observation()
-        return self.obs, terms["r_total"], terminated, truncated, info
+        return self.obs, reward_total, terminated, truncated, info
 
     # ------------------------------------------------------------------------------------------
     def _advance_world(self, ids: np.ndarray) -> None:
@@ -704,6 +742,26 @@ class BatchedAmphibiousEnv:
             return np.ones(self.num_envs) if self.cfg.water.enabled else np.zeros(self.num_envs)
         _, _, fraction = self._shore_wrenches()
         return shore.robot_submerged_fraction(self._shore_bodies, fraction)
+
+    @property
+    def foot_contact(self) -> np.ndarray:
+        """(num_envs, 4) whether each foot (LEG_NAMES order) touches the ground at the end of the last step."""
+        return self._sensor_out[:, -1, model_builder.SENSOR_FOOT_TOUCH_SLICE] > FOOT_CONTACT_FORCE_N
+
+    @property
+    def legs_touching(self) -> np.ndarray:
+        """(num_envs, 4) whether each leg touches the ground with its thigh or calf (a knee or a shin,
+        not the foot) at the end of the last step."""
+        force = self._sensor_out[:, -1, model_builder.SENSOR_LEG_TOUCH_SLICE].reshape(self.num_envs, -1, 2)
+        return (force > FOOT_CONTACT_FORCE_N).any(-1)
+
+    @property
+    def trunk_height_m(self) -> np.ndarray:
+        """(num_envs,) the trunk origin's height above the ground beneath it [m] (the pool floor, or
+        the shore world's land, slope or deep floor)."""
+        position = self.state[:, self._qpos][:, :3]
+        ground = 0.0 if self._shore is None else shore.ground_height_m(self._shore, position[:, 0])
+        return position[:, 2] - ground
 
     @property
     def qpos(self) -> np.ndarray:

@@ -7,6 +7,7 @@ from dataclasses import asdict, dataclass, field, fields
 
 from apc_common import robot_spec as spec
 from apc_sim import reward
+from apc_sim.locomotion import LocomotionConfig
 from apc_sim.shore import ShoreConfig
 from apc_sim.water import WaterConfig
 
@@ -242,12 +243,20 @@ class EnvConfig:
     # world (apc_sim.shore): dry land, a slope and deep water below a surface, per-body buoyancy and
     # drag scaled by each body's submerged fraction, floor contact always on. Needs water enabled.
     shore: ShoreConfig | None = None
+    # The task: None = swimming (the paper's reward, eqs. 6-10). A LocomotionConfig = the land gait
+    # (apc_sim.locomotion): legged-robot rewards and a fall test on the trunk's height.
+    locomotion: LocomotionConfig | None = None
 
     def __post_init__(self) -> None:
+        # JSON (train.py --set, a manifest) gives dicts for the nested groups: made into the dataclasses.
         for name, cls in (
             ("plant_variation", PlantVariation),
             ("plant_randomisation", PlantRandomisation),
             ("shore", ShoreConfig),
+            ("locomotion", LocomotionConfig),
+            ("water", WaterConfig),
+            ("commands", CommandRanges),
+            ("noise", NoiseConfig),
         ):
             value = getattr(self, name)
             if isinstance(value, dict):
@@ -280,6 +289,12 @@ class EnvConfig:
             self.shore.check_spawn(self.spawn_height_m)
             if not self.water.enabled:
                 raise ValueError("shore needs water.enabled (land alone is water.enabled=False with floor_contact)")
+        if self.locomotion is not None:
+            if not isinstance(self.locomotion, LocomotionConfig):
+                raise ValueError(
+                    f"locomotion must be a LocomotionConfig, a dict of its fields or None, got {self.locomotion!r}"
+                )
+            self.locomotion.validate()
         variation, randomisation = self.plant_variation_in_force, self.plant_randomisation_in_force
         variation.validate()
         randomisation.validate()

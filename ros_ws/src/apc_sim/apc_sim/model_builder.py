@@ -20,6 +20,16 @@ BUOYANCY_ACTUATOR_INDEX = spec.NUM_JOINTS + spec.NUM_THRUSTERS
 #: Sensor layout (sensordata): 12 joint actuator torques [N m]. (No accelerometer: it forces MuJoCo's
 #: post-constraint pass, ~20 % of the step; the IMU's acceleration is differenced from velocities.)
 SENSOR_JOINT_TORQUE_SLICE = slice(0, spec.NUM_JOINTS)
+#: Then 4 foot touch sensors (LEG_NAMES order): the normal force of the ground on each foot [N].
+SENSOR_FOOT_TOUCH_SLICE = slice(spec.NUM_JOINTS, spec.NUM_JOINTS + len(spec.LEG_NAMES))
+#: Then 8 touch sensors on the legs above the feet, thigh then calf of each leg in LEG_NAMES order [N]:
+#: a knee or a shin on the ground (the land gait penalises it, apc_sim.locomotion).
+SENSOR_LEG_TOUCH_SLICE = slice(SENSOR_FOOT_TOUCH_SLICE.stop, SENSOR_FOOT_TOUCH_SLICE.stop + 2 * len(spec.LEG_NAMES))
+#: The touch sensors' volume around the geoms they watch: its radius beyond theirs [m].
+FOOT_TOUCH_MARGIN_M = 0.01
+#: The calf's sensor stops this far above the foot's centre, so that the foot's own contacts (at its
+#: bottom) never count as the shin's [m].
+_CALF_TOUCH_CLEARANCE_M = 0.06
 
 _LEG_SIGNS = {"FL": (1, 1), "FR": (1, -1), "RL": (-1, 1), "RR": (-1, -1)}
 
@@ -62,6 +72,8 @@ def _leg_xml(leg: str) -> str:
           <joint name="{leg}_thigh_joint" axis="0 1 0" range="{lo[i + 1]:.6g} {hi[i + 1]:.6g}"/>
           <geom type="capsule" fromto="0 0 0 0 0 {-spec.THIGH_LENGTH_M}" size="{spec.THIGH_RADIUS_M}"
                 mass="{spec.THIGH_MASS_KG}"/>
+          <site name="{leg}_thigh_touch" type="capsule" fromto="0 0 0 0 0 {-spec.THIGH_LENGTH_M}"
+                size="{spec.THIGH_RADIUS_M + FOOT_TOUCH_MARGIN_M}" group="4"/>
           <geom name="{leg}_thruster_body" type="capsule" fromto="{_fmt(thr_from)} {_fmt(thr_to)}" size="0.045"
                 mass="{spec.THRUSTER_MASS_KG}"/>
           <site name="{leg}_thruster_site" pos="{_fmt(site_pos)}" quat="{_fmt(site_quat)}" size="0.02"/>
@@ -69,8 +81,13 @@ def _leg_xml(leg: str) -> str:
             <joint name="{leg}_calf_joint" axis="0 1 0" range="{lo[i + 2]:.6g} {hi[i + 2]:.6g}"/>
             <geom type="capsule" fromto="0 0 0 0 0 {-spec.CALF_LENGTH_M}" size="{spec.CALF_RADIUS_M}"
                   mass="{spec.CALF_MASS_KG}"/>
+            <site name="{leg}_calf_touch" type="capsule"
+                  fromto="0 0 0 0 0 {-(spec.CALF_LENGTH_M - _CALF_TOUCH_CLEARANCE_M)}"
+                  size="{spec.CALF_RADIUS_M + FOOT_TOUCH_MARGIN_M}" group="4"/>
             <geom name="{leg}_foot" type="sphere" pos="0 0 {-spec.CALF_LENGTH_M}" size="{spec.FOOT_RADIUS_M}"
                   mass="{spec.FOOT_MASS_KG}" friction="0.8 0.02 0.01"/>
+            <site name="{leg}_foot_touch" pos="0 0 {-spec.CALF_LENGTH_M}"
+                  size="{spec.FOOT_RADIUS_M + FOOT_TOUCH_MARGIN_M}" group="4"/>
           </body>
         </body>
       </body>"""
@@ -98,6 +115,12 @@ def build_mjcf(spawn_height_m: float = 2.0, shore: ShoreConfig | None = None) ->
         for leg, name in zip(spec.LEG_NAMES, spec.THRUSTER_NAMES)
     )
     torque_sensors = "\n".join(f'    <actuatorfrc name="{n}_torque" actuator="{n}"/>' for n in spec.JOINT_NAMES)
+    foot_sensors = "\n".join(f'    <touch name="{leg}_foot_touch" site="{leg}_foot_touch"/>' for leg in spec.LEG_NAMES)
+    leg_sensors = "\n".join(
+        f'    <touch name="{leg}_{part}_touch" site="{leg}_{part}_touch"/>'
+        for leg in spec.LEG_NAMES
+        for part in ("thigh", "calf")
+    )
     sx, sy, sz = (s / 2 for s in spec.TRUNK_SIZE_M)
     return f"""<mujoco model="apc_b1_amphibious">
   <compiler angle="radian" autolimits="true"/>
@@ -126,6 +149,8 @@ def build_mjcf(spawn_height_m: float = 2.0, shore: ShoreConfig | None = None) ->
   </actuator>
   <sensor>
 {torque_sensors}
+{foot_sensors}
+{leg_sensors}
   </sensor>
 </mujoco>
 """

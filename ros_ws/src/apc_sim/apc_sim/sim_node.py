@@ -149,7 +149,12 @@ PARAMETERS: tuple[Parameter, ...] = (
     Parameter("noise_enabled", True, "sensor noise of Table I on the published sensors"),
     Parameter("seed", 0, "seed of the world processes, initial state and noise (reset re-seeds)", read_only=True),
     Parameter("scenario_file", "", "YAML/JSON scenario (Scenario.from_dict keys); '' = none", read_only=True),
-    Parameter("water_enabled", True, "water (fluid forces, buoyancy); false = land with a floor", read_only=True),
+    Parameter(
+        "water_enabled",
+        True,
+        "water (fluid forces, buoyancy); false = land with a floor, the trunk spawned standing height above it",
+        read_only=True,
+    ),
     Parameter(
         "world",
         "open_water",

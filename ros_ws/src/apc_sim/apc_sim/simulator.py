@@ -36,7 +36,8 @@ def make_sim_env_config(
     """The simulator's EnvConfig: training's defaults, no auto-reset, random processes and the plant
     variation (None: the nominal robot) as given. ``shore_spawn_x_m``: the shore world
     (:class:`apc_sim.shore.ShoreConfig`'s defaults) with the trunk spawned there [m], its legs'
-    reach plus a margin above the ground under it; None: open water (or land without water)."""
+    reach plus a margin above the ground under it; None: open water, or with ``water_enabled`` false
+    land, the trunk spawned at the same height above the floor."""
     shore = None
     spawn = {}
     if shore_spawn_x_m is not None:
@@ -45,6 +46,8 @@ def make_sim_env_config(
         shore = ShoreConfig(spawn_x_m=float(shore_spawn_x_m))
         shore.validate()
         spawn["spawn_height_m"] = shore.ground_under_spawn_m() + SPAWN_CLEARANCE_M + 0.05
+    elif not water_enabled:  # on land: standing height above the floor, not dropped from the pool's 2 m
+        spawn["spawn_height_m"] = SPAWN_CLEARANCE_M + 0.05
     cfg = EnvConfig(
         episode_length_s=1e9,  # never truncates
         termination_angle_rad=10.0,  # |roll|, |pitch| never exceed it: never terminates

@@ -36,7 +36,9 @@ from apc_controller.learning.manifest import (  # noqa: F401
     interface_differences,
     interface_signature,
     is_estimator_only,
+    is_land_gait,
     read_verified_manifest,
+    swimming_policies,
 )
 from apc_controller.learning.manifest import field_error as _field_error
 from apc_controller.learning.manifest import required_field as _required

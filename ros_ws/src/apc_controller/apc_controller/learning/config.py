@@ -31,6 +31,9 @@ class Stage1Config:
     # the policy holds still when told to without overshooting forward commands (docs/findings.md).
     final_phase_from_iteration: int | None = 3000
     final_phase_env_overrides: dict = field(default_factory=lambda: {"zero_command_probability": 0.2})
+    # rsl-rl PPO settings changed from the final phase on (attributes of its PPO object, e.g.
+    # {"entropy_coef": 0.0}: stop paying for action noise so that the noise shrinks).
+    final_phase_ppo_overrides: dict = field(default_factory=dict)
     runner: dict = field(default_factory=dict)
     # The prior (learning/imitation.py): this many DAgger iterations on the oracle allocation controller
     # before PPO (0 = PPO from scratch, the shipped recipe), then this many PPO iterations that train the
@@ -147,9 +150,27 @@ def _runner_cfg(latent_dim: int, policy_hidden: tuple[int, ...] = (32, 32)) -> d
     }
 
 
+#: The land gait's world and task (EnvConfig fields): flat dry ground (land mode: no water, the pool
+#: floor); no disturbances or faults; planar commands (vz = 0; yaw rate within +-1.5 rad/s, a legged
+#: robot's range rather than a swimmer's); legged_gym's observation noise (Table I's 0.1 rad on the
+#: joint angles is a swimming figure, ten times an encoder's); a tenth of the commands "stand still";
+#: the legged rewards (apc_sim.locomotion).
+WALK_ENV_OVERRIDES: dict = {
+    "water": {"enabled": False},
+    "floor_contact": True,
+    "spawn_height_m": 0.56,  # the feet just above the floor at the nominal pose
+    "commands": {"vx_mps": (-1.0, 1.0), "vy_mps": (-0.5, 0.5), "vz_mps": (0.0, 0.0), "yaw_rate_radps": (-1.5, 1.5)},
+    "noise": {"joint_pos_rad": 0.01, "joint_vel_radps": 1.5, "lin_vel_mps": 0.1, "ang_vel_radps": 0.2},
+    "disturbance_max_n": 0.0,
+    "fault_probability": 0.0,
+    "zero_command_probability": 0.1,
+    "locomotion": {},
+}
+
+
 def make_config(name: str) -> TrainConfig:
     """The named configuration: apc32 (default), apc16, apc64, ppo, apc32_wo_re, apc32_paper_student,
-    apc32_robust, ppo_robust (domain-randomised plant); suffix _smoke for tests."""
+    apc32_robust, ppo_robust (domain-randomised plant), walk (the land gait); suffix _smoke for tests."""
     smoke = name.endswith("_smoke")
     base = name[: -len("_smoke")] if smoke else name
     if base in ("apc16", "apc32", "apc64"):
@@ -163,6 +184,24 @@ def make_config(name: str) -> TrainConfig:
     elif base == "ppo":
         cfg = TrainConfig(name=name, kind="ppo", latent_dim=0, stage2=None)
         cfg.stage1.runner = _runner_cfg(0)
+    elif base == "walk":
+        # PPO on the legged rewards (apc_sim.locomotion): a wider actor than the swimmers' (a gait is a
+        # harder function than a swimming pose), a smaller initial exploration noise (0.25 rad on the
+        # joints: 0.5 rad tips the robot over before it learns anything), 512 envs for steadier updates.
+        cfg = TrainConfig(name=name, kind="ppo", latent_dim=0, stage2=None)
+        cfg.stage1.runner = _runner_cfg(0, policy_hidden=(128, 128))
+        cfg.stage1.runner["actor"]["distribution_cfg"]["init_std"] = 0.5
+        # legged_gym's exploration settings: with the swimmers' entropy 0.001 the action noise fell to
+        # 0.34 within 260 iterations and the policy stood still when told to walk (docs/land_gait.md).
+        cfg.stage1.runner["algorithm"].update(entropy_coef=0.01, learning_rate=1e-3)
+        cfg.stage1.num_envs, cfg.stage1.max_iterations, cfg.stage1.wall_time_min = 512, 1200, 100.0
+        # A second phase without the entropy bonus: at 0.01 the action noise grows (0.60 by iteration
+        # 500) and the policy comes to rely on it (its mean action falls over where its noisy one
+        # walks); without it the noise shrinks and the mean action has to walk.
+        cfg.stage1.final_phase_from_iteration = 520
+        cfg.stage1.final_phase_env_overrides = {}
+        cfg.stage1.final_phase_ppo_overrides = {"entropy_coef": 0.0}
+        cfg.stage1.env_overrides = copy.deepcopy(WALK_ENV_OVERRIDES)
     elif base == "apc32_paper_student":  # apc32's teacher and policy, the paper's own (smaller) student
         cfg = TrainConfig(name=name, kind="apc", latent_dim=32, teacher_from="apc32")
         cfg.stage1.runner = _runner_cfg(32)
@@ -261,4 +300,14 @@ def apply_override(cfg: TrainConfig, assignment: str) -> None:
         setattr(stage, parts[1], value)
 
 
-KNOWN_CONFIGS = ("apc32", "apc16", "apc64", "ppo", "apc32_wo_re", "apc32_paper_student", "apc32_robust", "ppo_robust")
+KNOWN_CONFIGS = (
+    "apc32",
+    "apc16",
+    "apc64",
+    "ppo",
+    "apc32_wo_re",
+    "apc32_paper_student",
+    "apc32_robust",
+    "ppo_robust",
+    "walk",
+)

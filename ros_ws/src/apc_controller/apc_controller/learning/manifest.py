@@ -85,6 +85,23 @@ def is_estimator_only(bundle_dir: Path) -> bool:
     return stage2.get("acting_controller") == "allocation"
 
 
+def is_land_gait(manifest: dict) -> bool:
+    """Whether a bundle's manifest records the land gait's task (EnvConfig.locomotion in stage 1)."""
+    overrides = ((manifest.get("config") or {}).get("stage1") or {}).get("env_overrides") or {}
+    return isinstance(overrides, dict) and overrides.get("locomotion") is not None
+
+
+def swimming_policies(root: Path) -> list[str]:
+    """The names of the bundles under ``root`` that are swimming policies of their own: what the
+    swimming evaluations run (not the allocation controller's estimator, not a land gait)."""
+    names = []
+    for path in sorted(Path(root).iterdir()):
+        if (path / MANIFEST_FILE).is_file() and not is_estimator_only(path):
+            if not is_land_gait(json.loads((path / MANIFEST_FILE).read_text())):
+                names.append(path.name)
+    return names
+
+
 def interface_signature() -> dict:
     """What a policy depends on in this code: observation layout, action scaling, history length, and
     the robot it acts on (nominal pose, thrust limits, where the thrusters point)."""

@@ -177,6 +177,16 @@ def phase_env_configs(stage1) -> list:
     return [first, final]
 
 
+def check_ppo_overrides(runner: OnPolicyRunner, overrides: dict) -> None:
+    """ValueError unless every key of ``overrides`` is a number-valued setting of the runner's PPO."""
+    for name, value in overrides.items():
+        current = getattr(runner.alg, name, None)
+        if isinstance(current, bool) or not isinstance(current, (int, float)):
+            raise ValueError(f"stage1.final_phase_ppo_overrides: rsl-rl's PPO has no numeric setting {name!r}")
+        if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
+            raise ValueError(f"stage1.final_phase_ppo_overrides: {name} must be a finite number, got {value!r}")
+
+
 def train_stage1(
     cfg: TrainConfig, out_dir: Path, resume: bool = True, nthread: int | None = None, quiet: bool = False
 ) -> StageResult:
@@ -196,6 +206,7 @@ def train_stage1(
         if not runner.load_checkpoint(checkpoint):
             print(f"[train] {checkpoint} has no env state (older format): resuming from fresh environments")
         progress = _read_progress(progress_file)
+    check_ppo_overrides(runner, cfg.stage1.final_phase_ppo_overrides)
     steps_per_iteration = runner_cfg["num_steps_per_env"] * cfg.stage1.num_envs
     budget_s = cfg.stage1.wall_time_min * 60.0
     if cfg.stage1.imitation_iterations and progress["iterations"] == 0 and "imitation" not in progress:
@@ -215,6 +226,8 @@ def train_stage1(
             if final_from is not None and progress["iterations"] >= final_from:
                 if env.cfg is not phase_configs[1]:  # once, here or on resuming past the boundary
                     env.set_task_config(phase_configs[1])
+                    for name, value in cfg.stage1.final_phase_ppo_overrides.items():
+                        setattr(runner.alg, name, value)
             elif final_from is not None:  # a chunk ends at the phase boundary
                 chunk = min(chunk, final_from - progress["iterations"])
             warmup = progress["iterations"] < cfg.stage1.critic_warmup_iterations
