@@ -3,6 +3,10 @@
 
   python scripts/run_mission.py [--policy policies/apc32] [--mission scripts/missions/default.json]
                                 [--namespace /robot1]
+  python scripts/run_mission.py --mission scripts/missions/shore.json   # land -> water -> back
+
+A mission file's ``controller`` picks apc_node's controller (``--controller`` overrides it) and its
+``sim_parameters`` go to sim_node (the shore mission: the shore world, starting on the dry land).
 
 Starts ``sim_node`` (lockstep, sim time), ``apc_node`` (the shipped policy) and ``recorder_node`` with
 ``ros2 run``; once the recorder receives every topic of the report and apc_node follows this process's
@@ -41,6 +45,7 @@ from apc_common import names
 from apc_common import robot_spec as spec
 from apc_common.node_runtime import STREAM_QOS
 from apc_controller.evaluation.report import write_report
+from apc_controller.guidance import heading_hold_yaw_rate
 from apc_controller.path_follower_node import PATH_QOS
 from apc_controller.service_calls import call_with_resend
 from apc_msgs.srv import InjectFault, SetDisturbance
@@ -100,7 +105,9 @@ def path_from_robot(waypoints_m: list, pose, stamp) -> PathMsg:
 
 class MissionDriver(Node):
     """Publishes the mission's cmd_vel and calls the simulator's services at their sim times, counted
-    from :meth:`begin` (a zero command before it). A mission with a ``path`` phase stops publishing
+    from :meth:`begin` (a zero command before it). While the mission's ``headings`` set one, the yaw
+    rate comes from the heading hold on odom's orientation (guidance.heading_hold_yaw_rate, as in the
+    batched shore mission). A mission with a ``path`` phase stops publishing
     cmd_vel at its ``start_s`` and sends path_follower its waypoints, placed at the robot's pose then."""
 
     def __init__(self, mission: dict, namespace: str = "/") -> None:
@@ -120,12 +127,13 @@ class MissionDriver(Node):
             + [(t, "fault", (i, h)) for t, i, h in mission.get("faults", [])]
         )
         self.commands = sorted(mission["commands"])
+        self.headings = sorted(mission.get("headings", []), key=lambda event: event[0])
         self.path = mission.get("path")
         self.path_sent = False
-        self.pose = None  # the latest odom pose, where the path phase places its waypoints
+        self.pose = None  # the latest odom pose: where the path phase places its waypoints, the heading hold
         if self.path is not None:
             self.path_pub = self.create_publisher(PathMsg, names.PATH_FOLLOWER_PATH, PATH_QOS)
-            self.create_subscription(Odometry, names.ODOM, self._on_odom, qos_profile_sensor_data)
+        self.create_subscription(Odometry, names.ODOM, self._on_odom, qos_profile_sensor_data)
         self.diagnostics: dict[str, str] = {}
         self.create_subscription(DiagnosticArray, names.DIAGNOSTICS, self._on_diagnostics, 10)
         self.create_timer(0.05, self.tick)  # sim-time timer
@@ -187,6 +195,11 @@ class MissionDriver(Node):
         else:
             current = [c for t, c in self.commands if started and t <= self.mission_time_s]
             vx, vy, vz, yaw_rate = current[-1] if current else (0.0, 0.0, 0.0, 0.0)
+            heading = [h for t, h in self.headings if started and t <= self.mission_time_s]
+            if heading and heading[-1] is not None and self.pose is not None:
+                q = self.pose.orientation
+                yaw = math.atan2(2.0 * (q.w * q.z + q.x * q.y), 1.0 - 2.0 * (q.y * q.y + q.z * q.z))
+                yaw_rate = float(heading_hold_yaw_rate(yaw, heading[-1]))
             self.cmd_pub.publish(Twist(linear=Vector3(x=vx, y=vy, z=vz), angular=Vector3(z=yaw_rate)))
         while started and self.pending and self.pending[0][0] <= self.mission_time_s:
             _, kind, value = self.pending.pop(0)
@@ -257,10 +270,13 @@ def main() -> int:
     parser.add_argument("--policy", type=Path, default=REPO / "policies" / "apc32")
     parser.add_argument(
         "--controller",
-        choices=("policy", "allocation"),
-        default="policy",
-        help="apc_node's controller: the policy of --policy, or the allocation controller fed by --estimator",
+        choices=("policy", "allocation", "amphibious"),
+        default=None,
+        help="apc_node's controller: the policy of --policy, the allocation controller fed by --estimator, or "
+        "the amphibious one (--walk-policy on land, --policy in the water); default: the mission's "
+        "'controller', else policy",
     )
+    parser.add_argument("--walk-policy", type=Path, default=REPO / "policies" / "walk_slope")
     parser.add_argument("--estimator", type=Path, default=REPO / "policies" / "apc32_allocation")
     parser.add_argument("--mission", type=Path, default=REPO / "scripts" / "missions" / "default.json")
     parser.add_argument("--out", type=Path, default=None)
@@ -274,6 +290,7 @@ def main() -> int:
     args = parser.parse_args()
     namespace = names.normalize_namespace(args.namespace)
     mission = json.loads(args.mission.read_text())
+    controller = args.controller or mission.get("controller", "policy")
     out = args.out or REPO / "runs" / "mission" / time.strftime("%Y%m%d-%H%M%S")
     out.mkdir(parents=True, exist_ok=True)
     bag = out / "bag"
@@ -296,8 +313,9 @@ def main() -> int:
             "apc_node",
             {
                 "policy_path": str(args.policy),
-                "controller": args.controller,
+                "controller": controller,
                 "estimator_path": str(args.estimator),
+                "walk_policy_path": str(args.walk_policy),
                 "use_sim_time": "true",
             },
             out / "apc_node.log",
@@ -317,7 +335,11 @@ def main() -> int:
         rclpy.init()
         driver = MissionDriver(mission, namespace)
         procs["sim"] = start(
-            "apc_sim", "sim_node", {"mode": "lockstep", "seed": args.seed}, out / "sim_node.log", namespace
+            "apc_sim",
+            "sim_node",
+            {"mode": "lockstep", "seed": args.seed, **mission.get("sim_parameters", {})},
+            out / "sim_node.log",
+            namespace,
         )
         wait_for_line(out / "sim_node.log", "sim_node started", procs["sim"])
         spin_until(
@@ -360,9 +382,11 @@ def main() -> int:
         f"[mission] {mission['duration_s']:.0f} s of sim time in {wall_s:.1f} s wall "
         f"({mission['duration_s'] / wall_s:.1f}x real time)"
     )
-    controlled_by = (
-        args.policy.name if args.controller == "policy" else f"the allocation controller ({args.estimator.name})"
-    )
+    controlled_by = {
+        "policy": args.policy.name,
+        "allocation": f"the allocation controller ({args.estimator.name})",
+        "amphibious": f"the amphibious controller ({args.walk_policy.name} + {args.policy.name})",
+    }[controller]
     result = write_report(
         bag,
         out,

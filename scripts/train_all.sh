@@ -25,6 +25,7 @@ T="python scripts/train.py --threads 1 --quiet"
   $T --config apc64 --stage1-minutes "${APC_ABLATION_STAGE1_MIN:-15}" "$@"   # stage 2: 300 iterations
   $T --config apc16 --stage1-minutes "${APC_ABLATION_STAGE1_MIN:-15}" "$@"   # stage 2: 300 iterations
   $T --config walk "$@"   # the land gait: 1200 PPO iterations, no stage 2 (capped at 100 min)
+  $T --config walk_slope "$@"   # it fine-tuned on the slope from policies/walk: 400 iterations
 ) > runs/lane_b.log 2>&1 &
 wait
 echo "[train_all] done"

@@ -1,15 +1,16 @@
 #!/usr/bin/env python3
-"""The medium estimate from the legs' support (apc_common.leg_statics) against the shore world's truth,
-while the land gait walks from the dry land down the slope into the water.
+"""The medium estimate (apc_controller.amphibious.MediumEstimator: the legs' support, the thrusters'
+lift and the accelerometer over a window) against the shore world's truth, while the land gait walks
+from the dry land down the slope into the water (walking all the way: no switch to swimming).
 
   python scripts/analysis/medium_estimate.py                      # policies/walk, 8 robots, 16 s
   python scripts/analysis/medium_estimate.py --episodes 20 --window-s 0.5
 
 Each robot starts on the land 2 m before the slope's crest facing the water and is told 0.5 m/s
 forward. Per step: the true submerged fraction (volume-weighted over the bodies) and the estimate
-from the joint torques (leg_statics.submerged_fraction_from_support), the support averaged over the last
-``--window-s``. Prints the error by
-true-fraction band (steps with the robot upright, after the first window) and where each robot got to.
+from the readings the controller gets (Table I's noise), over the last ``--window-s``. Prints the
+error by true-fraction band (steps with the robot upright, after the first window) and where each
+robot got to.
 """
 
 from __future__ import annotations
@@ -20,9 +21,8 @@ from pathlib import Path
 
 import numpy as np
 
-from apc_common import leg_statics
 from apc_common import robot_spec as spec
-from apc_common.observation import projected_gravity
+from apc_controller.amphibious import MediumConfig, MediumEstimator
 from apc_controller.controller_step import ControllerStep
 from apc_controller.evaluation.walking import heading_on_ground, training_env_config
 from apc_controller.learning.bundle import PolicyBundle
@@ -49,27 +49,26 @@ def main() -> None:
         water=WaterConfig(),  # the shore world's water
         shore=shore,
         spawn_height_m=0.56,
-        episode_length_s=args.duration_s,
+        episode_length_s=args.duration_s + 1.0,  # never truncated (and reset) within the run
         command_resample_s=1e9,
     )
     env = BatchedAmphibiousEnv(args.episodes, cfg, seed=args.seed)
     controller = ControllerStep(bundle, args.episodes)
+    estimator = MediumEstimator(args.episodes, MediumConfig(window_s=args.window_s))
     env.qpos[:, 3:7] = heading_on_ground(cfg, 0.0)
     env.set_commands(np.array([0.5, 0.0, 0.0, 0.0]))
-    window = max(1, int(round(args.window_s / spec.POLICY_DT_S)))
-    steps = cfg.episode_length_steps
+    window = estimator.config.window_steps
+    steps = round(args.duration_s / spec.POLICY_DT_S)
     truth, estimate, alive_rec, x = (np.zeros((steps, args.episodes)) for _ in range(4))
-    support = np.zeros((steps, args.episodes, 2))
     alive = np.ones(args.episodes, dtype=bool)
     obs = env.obs
     for t in range(steps):
         out = controller.act(obs)
         obs, _, terminated, _, _ = env.step(out.action)
-        readings = env.true_readings()
-        up = -projected_gravity(readings.quat_wxyz)
-        support[t] = leg_statics.support_terms_n(readings.joint_pos_rad, readings.joint_torque_nm, up)
-        mean_support = support[max(0, t - window + 1) : t + 1].mean(0)
-        estimate[t] = leg_statics.submerged_fraction_from_support(mean_support[:, 0], mean_support[:, 1])
+        r = env.readings
+        estimate[t] = estimator.update(
+            r.joint_pos_rad, r.joint_torque_nm, r.quat_wxyz, r.thrust_feedback_n, r.linear_accel_mps2
+        )
         truth[t] = env.submerged_fraction
         x[t] = env.qpos[:, 0]
         alive &= ~terminated

@@ -298,3 +298,16 @@ def test_on_the_path_the_command_is_the_speed_along_it():
     # On a circle, the yaw rate is the tangent's turn rate U kappa (feed-forward).
     command = los_command(Circle((0.0, 0.0), 3.0), (3.0, 0.0), math.pi / 2.0, 0.3).command
     np.testing.assert_allclose(command, [0.3, 0.0, 0.0, 0.1], atol=1e-12)
+
+
+def test_heading_hold_turns_the_short_way_and_saturates():
+    from apc_controller.guidance import heading_hold_yaw_rate
+
+    assert float(heading_hold_yaw_rate(0.0, 0.2, gain_per_s=1.0, limit_radps=0.5)) == pytest.approx(0.2)
+    assert float(heading_hold_yaw_rate(0.0, -0.2)) == pytest.approx(-0.2)
+    # 170 deg to 190 deg: 20 deg to the left, not 340 to the right
+    left = heading_hold_yaw_rate(math.radians(170.0), math.radians(-170.0), gain_per_s=1.0, limit_radps=1.0)
+    assert float(left) == pytest.approx(math.radians(20.0))
+    assert float(heading_hold_yaw_rate(0.0, 3.0)) == pytest.approx(0.5)  # clipped
+    both = heading_hold_yaw_rate(np.array([0.0, 1.0]), 1.0, gain_per_s=2.0, limit_radps=5.0)
+    assert both.tolist() == pytest.approx([2.0, 0.0])

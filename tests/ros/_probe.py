@@ -30,7 +30,7 @@ from apc_common import names
 from apc_common import robot_spec as spec
 from apc_common import ros_conversions as conv
 from apc_controller.service_calls import call_with_resend, poll_future
-from apc_msgs.msg import ActuatorCommand, DisturbanceEstimate, SimGroundTruth, ThrustFeedback
+from apc_msgs.msg import ActuatorCommand, DisturbanceEstimate, MediumEstimate, SimGroundTruth, ThrustFeedback
 from apc_msgs.srv import InjectFault, SetDisturbance
 
 # Deep reader queues: the probe must not drop what it is slow to take.
@@ -45,6 +45,7 @@ TOPICS = {
     names.GROUND_TRUTH: (SimGroundTruth, RELIABLE),
     names.ACTUATOR_CMD: (ActuatorCommand, RELIABLE),
     names.DISTURBANCE_ESTIMATE: (DisturbanceEstimate, RELIABLE),
+    names.MEDIUM_ESTIMATE: (MediumEstimate, RELIABLE),
     names.DIAGNOSTICS: (DiagnosticArray, RELIABLE),
     # path_follower's outputs (tests/ros/test_path_follower.py).
     names.CMD_VEL: (Twist, RELIABLE),

@@ -52,16 +52,16 @@ def _first_truth(probe, predicate, what):
     return wait_for(find, timeout=60, what=what)
 
 
-def _start(stack, probe, trained_bundle, sim_params: dict | None = None, **cmd):
-    """Bring up controller and simulator (``SIM_PARAMS`` and ``sim_params``), then reset both once every
-    participant has matched.
+def _start(stack, probe, trained_bundle, sim_params: dict | None = None, apc_params: dict | None = None, **cmd):
+    """Bring up controller (``APC_PARAMS`` and ``apc_params``) and simulator (``SIM_PARAMS`` and
+    ``sim_params``), then reset both once every participant has matched.
 
     DDS discovery takes seconds here while lockstep runs at several times real time, so without the
     reset the first seconds of sim time would be missed by the probe (or run on a zero command).
     Returns the sim time of the reset (the tests' clocks start there) and the sim_node process.
     """
     probe.set_cmd_vel(**cmd)
-    stack.apc(trained_bundle, **APC_PARAMS)
+    stack.apc(trained_bundle, **{**APC_PARAMS, **(apc_params or {})})
     wait_for(
         lambda: probe.cmd_vel_pub.get_subscription_count() > 0,
         timeout=60,

@@ -11,6 +11,7 @@ rosidl_generate_interfaces(${PROJECT_NAME}
   "msg/ThrustFeedback.msg"
   "msg/DisturbanceEstimate.msg"
   "msg/SimGroundTruth.msg"
+  "msg/MediumEstimate.msg"
   "srv/InjectFault.srv"
   "srv/SetDisturbance.srv"
   DEPENDENCIES std_msgs geometry_msgs

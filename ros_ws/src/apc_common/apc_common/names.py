@@ -27,6 +27,7 @@ APC_MARKERS = "apc/markers"
 # Topics published by apc_node.
 ACTUATOR_CMD = "apc/actuator_cmd"
 DISTURBANCE_ESTIMATE = "apc/disturbance_estimate"
+MEDIUM_ESTIMATE = "apc/medium_estimate"
 # The operator's (or run_mission.py's) velocity command.
 CMD_VEL = "cmd_vel"
 # Both nodes.
@@ -59,6 +60,7 @@ RECORDED_TOPICS: dict[str, str] = {
     GROUND_TRUTH: "apc_msgs/msg/SimGroundTruth",
     ACTUATOR_CMD: "apc_msgs/msg/ActuatorCommand",
     DISTURBANCE_ESTIMATE: "apc_msgs/msg/DisturbanceEstimate",
+    MEDIUM_ESTIMATE: "apc_msgs/msg/MediumEstimate",
     CMD_VEL: "geometry_msgs/msg/Twist",
     DIAGNOSTICS: "diagnostic_msgs/msg/DiagnosticArray",
     TF: "tf2_msgs/msg/TFMessage",

@@ -124,6 +124,15 @@ def imu_arrays(msg) -> tuple[np.ndarray, np.ndarray]:
     return quat, ang
 
 
+def imu_specific_force(msg) -> np.ndarray:
+    """The accelerometer's specific force (3,) [m/s^2] of a sensor_msgs/Imu (its linear_acceleration,
+    body frame: about 9.81 up at rest); ValueError when not finite."""
+    accel = vector3_to_array(msg.linear_acceleration)
+    if not np.all(np.isfinite(accel)):
+        raise ValueError("linear acceleration is not finite")
+    return accel
+
+
 def odom_arrays(msg) -> tuple[np.ndarray, np.ndarray]:
     """(body-frame linear velocity (3,) [m/s], orientation w, x, y, z) of a nav_msgs/Odometry."""
     lin = vector3_to_array(msg.twist.twist.linear)
@@ -146,6 +155,11 @@ def joint_state_arrays(msg) -> tuple[np.ndarray, np.ndarray]:
         joint_arrays_by_name(msg.name, msg.position, "position"),
         joint_arrays_by_name(msg.name, msg.velocity, "velocity"),
     )
+
+
+def joint_effort_array(msg) -> np.ndarray:
+    """Efforts [N m] of a sensor_msgs/JointState in robot_spec.JOINT_NAMES order (ValueError without them)."""
+    return joint_arrays_by_name(msg.name, msg.effort, "effort")
 
 
 # ----------------------------------------------------------------------------------------------

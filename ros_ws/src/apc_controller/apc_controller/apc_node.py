@@ -53,9 +53,13 @@ from apc_common.node_runtime import (
     run_node,
 )
 from apc_common.observation import Proprioception
-from apc_msgs.msg import ActuatorCommand, DisturbanceEstimate, ThrustFeedback
+from apc_controller.amphibious import MODE_NAMES, AmphibiousPolicy, AmphibiousStep, MediumConfig
+from apc_msgs.msg import ActuatorCommand, DisturbanceEstimate, MediumEstimate, ThrustFeedback
 
 COMMAND_LOW, COMMAND_HIGH = np.array(spec.COMMAND_LOW), np.array(spec.COMMAND_HIGH)
+CONTROLLERS = ("policy", "allocation", "amphibious")
+#: apc_node's start_mode -> AmphibiousPolicy.start_swimming (None: found from the first window).
+START_MODES = {"auto": None, "walk": False, "swim": True}
 SENSORS = ("imu", "odom", "thrust")  # besides joint_states
 #: Invalid input messages per second from which /diagnostics reports WARN.
 REJECTED_WARN_PER_S = 10
@@ -78,6 +82,12 @@ def repo_root() -> Path:
 def default_policy_path() -> str:
     """``<repo>/policies/apc32``: the shipped APC bundle."""
     return str(repo_root() / "policies" / "apc32")
+
+
+def default_walk_policy_path() -> str:
+    """``<repo>/policies/walk_slope``: the shipped land gait fine-tuned on the slope (the amphibious
+    controller's)."""
+    return str(repo_root() / "policies" / "walk_slope")
 
 
 def default_estimator_path() -> str:
@@ -104,7 +114,53 @@ PARAMETERS: tuple[Parameter, ...] = (
         "controller",
         "policy",
         "'policy': policy_path's policy acts; 'allocation': the model-based velocity loop + thrust allocation "
-        "acts, fed by estimator_path's student and predictor",
+        "acts, fed by estimator_path's student and predictor; 'amphibious': walk_policy_path's land gait and "
+        "policy_path's swimming policy, switched by the medium estimate (apc_controller.amphibious)",
+        read_only=True,
+    ),
+    Parameter(
+        "walk_policy_path",
+        default_walk_policy_path(),
+        "controller 'amphibious': the land gait's bundle directory",
+        read_only=True,
+    ),
+    Parameter(
+        "medium_window_s",
+        MediumConfig.window_s,
+        "controller 'amphibious': the medium estimate's window (medians of the last this long) [s]",
+        read_only=True,
+        low=0.02,
+        high=10.0,
+    ),
+    Parameter(
+        "swim_above",
+        MediumConfig.swim_above,
+        "controller 'amphibious': walk -> swim once the submerged fraction stays at or above this for medium_hold_s",
+        read_only=True,
+        low=0.0,
+        high=1.0,
+    ),
+    Parameter(
+        "walk_below",
+        MediumConfig.walk_below,
+        "controller 'amphibious': swim -> walk once the submerged fraction stays at or below this for medium_hold_s",
+        read_only=True,
+        low=0.0,
+        high=1.0,
+    ),
+    Parameter(
+        "medium_hold_s",
+        MediumConfig.hold_s,
+        "controller 'amphibious': how long the fraction must stay past a threshold [s]",
+        read_only=True,
+        low=0.0,
+        high=10.0,
+    ),
+    Parameter(
+        "start_mode",
+        "auto",
+        "controller 'amphibious': the mode at start and after a reset: 'walk', 'swim', or 'auto' (found from "
+        "the medium estimate's first window)",
         read_only=True,
     ),
     Parameter(
@@ -186,13 +242,15 @@ class ApcNode(Node):
         if self.trigger not in ("joint_states", "timer"):
             raise ValueError(f"parameter trigger must be 'joint_states' or 'timer', got {self.trigger!r}")
         self.controller_kind = g("controller").value
-        if self.controller_kind not in ("policy", "allocation"):
-            raise ValueError(f"parameter controller must be 'policy' or 'allocation', got {self.controller_kind!r}")
+        if self.controller_kind not in CONTROLLERS:
+            raise ValueError(f"parameter controller must be one of {CONTROLLERS}, got {self.controller_kind!r}")
         self.backend = g("backend").value
         if self.backend not in ("torch", "onnxruntime"):
             raise ValueError(f"parameter backend must be 'torch' or 'onnxruntime', got {self.backend!r}")
-        if self.backend == "onnxruntime" and self.controller_kind != "policy":
-            raise ValueError("parameter backend 'onnxruntime' runs controller 'policy' only")
+        if self.backend == "onnxruntime" and self.controller_kind == "allocation":
+            raise ValueError("parameter backend 'onnxruntime' runs controllers 'policy' and 'amphibious' only")
+        if g("start_mode").value not in START_MODES:
+            raise ValueError(f"parameter start_mode must be one of {tuple(START_MODES)}, got {g('start_mode').value!r}")
         if g("estimate_frame").value not in (spec.ODOM_FRAME, spec.BASE_FRAME):
             raise ValueError(
                 f"parameter estimate_frame must be 'odom' or 'base_link', got {g('estimate_frame').value!r}"
@@ -200,27 +258,26 @@ class ApcNode(Node):
 
         from apc_controller.controller_step import ControllerStep
 
-        self.policy_path = g("policy_path" if self.controller_kind == "policy" else "estimator_path").value
+        self.policy_path = g("estimator_path" if self.controller_kind == "allocation" else "policy_path").value
         threads = max(1, int(g("torch_threads").value))
-        # Both raise BundleError for a bad bundle (or export). The imports are here, not at module import:
-        # the start-up error messages come first, and the onnxruntime backend never imports torch.
-        if self.backend == "onnxruntime":
-            from apc_controller.deploy.onnx_policy import OnnxPolicy
-
-            self.bundle = OnnxPolicy(Path(self.policy_path), intra_op_threads=threads)
-        else:
-            import torch
-
-            from apc_controller.learning.bundle import PolicyBundle
-
-            torch.set_num_threads(threads)
-            self.bundle = PolicyBundle(Path(self.policy_path))
+        self.bundle = self._load(self.policy_path, threads)
         policy = self.bundle
         if self.controller_kind == "allocation":
             from apc_controller.allocation.controller import AllocationPolicy
 
             policy = AllocationPolicy(estimator=self.bundle)  # ValueError for a bundle without a predictor
-        self.controller = ControllerStep(policy, 1)
+        self.amphibious = self.controller_kind == "amphibious"
+        if self.amphibious:
+            self.walk_policy_path = g("walk_policy_path").value
+            medium = MediumConfig(
+                g("medium_window_s").value, g("swim_above").value, g("walk_below").value, g("medium_hold_s").value
+            )  # ValueError for an empty hysteresis band
+            walk = self._load(self.walk_policy_path, threads)
+            self.controller = AmphibiousStep(
+                AmphibiousPolicy(walk, policy, medium, START_MODES[g("start_mode").value]), 1
+            )
+        else:
+            self.controller = ControllerStep(policy, 1)
         self.has_estimate = self.bundle.has_predictor
 
         # State.
@@ -236,6 +293,8 @@ class ApcNode(Node):
         self._cmd_vel_timed_out = True
         self._stale = False
         self._reset_history = False
+        self._medium_mode: str | None = None  # the amphibious controller's mode and estimate, last step
+        self._medium_fraction = float("nan")
         self._last_rejection = self._last_clamp = self._last_failure = ""
         # Statistics (since the last /diagnostics).
         self.compute_s: deque = deque(maxlen=5000)
@@ -260,6 +319,8 @@ class ApcNode(Node):
         sensor = qos_profile_sensor_data
         self.pub_cmd = self.create_publisher(ActuatorCommand, names.ACTUATOR_CMD, STREAM_QOS)
         self.pub_est = self.create_publisher(DisturbanceEstimate, names.DISTURBANCE_ESTIMATE, STREAM_QOS)
+        if self.amphibious:
+            self.pub_medium = self.create_publisher(MediumEstimate, names.MEDIUM_ESTIMATE, STREAM_QOS)
         # The estimated force as an arrow at the base, for viewers (sim_node draws the true one).
         self.frame_prefix = check_frame_prefix(g("frame_prefix").value)
         self.pub_markers = self.create_publisher(MarkerArray, names.APC_MARKERS, STREAM_QOS)
@@ -286,10 +347,26 @@ class ApcNode(Node):
 
         self.get_logger().info(
             f"apc_node started: controller {self.controller_kind}, backend {self.backend}, policy "
-            f"{self.policy_path} (kind {self.bundle.kind}, latent "
+            + (f"{self.walk_policy_path} on land, " if self.amphibious else "")
+            + f"{self.policy_path} (kind {self.bundle.kind}, latent "
             f"{self.bundle.latent_dim}, estimate {'on' if self.has_estimate else 'off'}), trigger={self.trigger}, "
             f"use_sim_time={g('use_sim_time').value}"
         )
+
+    def _load(self, path: str, threads: int):
+        """The bundle at ``path`` for this backend; raises BundleError for a bad bundle (or export). The
+        imports are here, not at module import: the start-up error messages come first, and the
+        onnxruntime backend never imports torch."""
+        if self.backend == "onnxruntime":
+            from apc_controller.deploy.onnx_policy import OnnxPolicy
+
+            return OnnxPolicy(Path(path), intra_op_threads=threads)
+        import torch
+
+        from apc_controller.learning.bundle import PolicyBundle
+
+        torch.set_num_threads(threads)
+        return PolicyBundle(Path(path))
 
     def destroy_node(self) -> None:
         """Destroy the node and its /cmd_vel reader."""
@@ -345,9 +422,11 @@ class ApcNode(Node):
     def _on_imu(self, msg: Imu) -> None:
         try:
             quat, ang = conv.imu_arrays(msg)
+            # the amphibious controller's medium estimate reads the accelerometer
+            accel = conv.imu_specific_force(msg) if self.amphibious else None
         except ValueError as error:
             return self._reject_sensor(names.IMU, error)
-        self._store("imu", msg.header.stamp, quat=quat, ang_vel=ang)
+        self._store("imu", msg.header.stamp, quat=quat, ang_vel=ang, accel=accel)
         self._maybe_step()
 
     def _on_odom(self, msg: Odometry) -> None:
@@ -369,10 +448,12 @@ class ApcNode(Node):
     def _on_joint_states(self, msg: JointState) -> None:
         try:
             pos, vel = conv.joint_state_arrays(msg)
+            # the amphibious controller's medium estimate reads the joint torques
+            effort = conv.joint_effort_array(msg) if self.amphibious else None
         except ValueError as error:
             return self._reject_sensor(names.JOINT_STATES, error)
         stamp = conv.time_to_ns(msg.header.stamp)
-        self.joints = {"stamp": stamp, "arrival": self._now_ns(), "pos": pos, "vel": vel}
+        self.joints = {"stamp": stamp, "arrival": self._now_ns(), "pos": pos, "vel": vel, "effort": effort}
         if self._first_joints_arrival is None:
             self._first_joints_arrival = self.joints["arrival"]
         if self.trigger != "joint_states":
@@ -482,7 +563,11 @@ class ApcNode(Node):
             odom["lin_vel"], imu["ang_vel"], imu["quat"], joints["pos"], joints["vel"], thrust["thrust"]
         )
         self.cmd_vel_reader.drain(self._on_cmd_vel)
-        out = self.controller.step(sensors, self._velocity_command())
+        if self.amphibious:
+            out = self.controller.step(sensors, self._velocity_command(), joints["effort"], imu["accel"])
+            self._publish_medium(stamp_ns)
+        else:
+            out = self.controller.step(sensors, self._velocity_command())
         if not out.finite[0]:
             self.counts["nonfinite_actions"] += 1
             self.get_logger().error("policy produced non-finite actions: safe output", throttle_duration_sec=1.0)
@@ -514,6 +599,18 @@ class ApcNode(Node):
 
     def _publish_safe(self, stamp_ns: int) -> None:
         self._publish_command(stamp_ns, *self.controller.hold_safe())
+
+    def _publish_medium(self, stamp_ns: int) -> None:
+        msg = MediumEstimate()
+        msg.header.stamp = conv.ns_to_time(stamp_ns)
+        msg.header.frame_id = self.frame_prefix + spec.BASE_FRAME
+        msg.submerged_fraction = float(self.controller.submerged_fraction[0])
+        msg.mode = MediumEstimate.MODE_SWIM if self.controller.swimming[0] else MediumEstimate.MODE_WALK
+        mode = MODE_NAMES[msg.mode]
+        if self._medium_mode is not None and mode != self._medium_mode:
+            self.get_logger().info(f"medium: submerged fraction {msg.submerged_fraction:.2f}, mode -> {mode}")
+        self._medium_mode, self._medium_fraction = mode, msg.submerged_fraction
+        self.pub_medium.publish(msg)
 
     def _publish_estimate(self, stamp_ns: int, quat_wxyz, out) -> None:
         force_body = out.disturbance_force_body_n[0]
@@ -582,6 +679,15 @@ class ApcNode(Node):
         values = {
             "policy_path": self.policy_path,
             "policy_kind": str(self.bundle.kind),
+            **(
+                {
+                    "walk_policy_path": self.walk_policy_path,
+                    "mode": str(self._medium_mode),
+                    "submerged_fraction": f"{self._medium_fraction:.3f}",
+                }
+                if self.amphibious
+                else {}
+            ),
             "controller": self.controller_kind,
             "backend": self.backend,
             "steps_in_window": str(window["steps"]),

@@ -15,3 +15,7 @@ geometry_msgs/Vector3 disturbance_force_body_n
 # robot's own estimate of it (in this simulator, which adds no pose noise, the same values).
 geometry_msgs/Point base_position_m
 geometry_msgs/Quaternion base_orientation
+
+# True submerged fraction of the robot in [0, 1] (volume-weighted over its bodies): 1 in open water,
+# 0 on land, in between while wading in the shore world.
+float64 submerged_fraction

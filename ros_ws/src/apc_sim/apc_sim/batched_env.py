@@ -465,7 +465,9 @@ class BatchedAmphibiousEnv:
         state = np.tile(self._state_template, (k, 1))
         qpos = state[:, self._qpos]
         qpos[:, 7:] += world.uniform_noise(self.rng, self.cfg.initial_joint_noise_rad, (k, spec.NUM_JOINTS))
-        yaw = self.rng.uniform(-np.pi, np.pi, k)
+        yaw = self.rng.uniform(-np.pi, np.pi, k)  # drawn either way: a set heading changes no other draw
+        if self.cfg.spawn_yaw_rad is not None:
+            yaw[:] = self.cfg.spawn_yaw_rad
         qpos[:, 3:7] = np.stack([np.cos(yaw / 2), np.zeros(k), np.zeros(k), np.sin(yaw / 2)], -1)
         state[:, self._qpos] = qpos
         state[:, self._qvel][:, :3] = 0.0

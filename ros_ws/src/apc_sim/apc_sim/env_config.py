@@ -226,6 +226,8 @@ class EnvConfig:
     initial_joint_noise_rad: float = 0.1
     initial_velocity_noise_mps: float = 0.1
     spawn_height_m: float = 2.0
+    # The trunk's heading at spawn and reset [rad about world z]; None = uniform in [-pi, pi).
+    spawn_yaw_rad: float | None = None
     # Open water by default: the robot swims far above the pool floor, and skipping collision
     # detection against it makes stepping ~35 % faster (measured). Land mode needs it on.
     floor_contact: bool = False
@@ -278,6 +280,10 @@ class EnvConfig:
     def validate(self) -> None:
         """Raise ValueError on an invalid configuration, naming the field."""
         self.water.validate()
+        if self.spawn_yaw_rad is not None and not (
+            isinstance(self.spawn_yaw_rad, (int, float)) and math.isfinite(self.spawn_yaw_rad)
+        ):
+            raise ValueError(f"spawn_yaw_rad must be a finite number [rad] or None, got {self.spawn_yaw_rad!r}")
         for name, cls in (("plant_variation", PlantVariation), ("plant_randomisation", PlantRandomisation)):
             value = getattr(self, name)
             if value is not None and not isinstance(value, cls):

@@ -98,6 +98,11 @@ class ShoreConfig:
         """World x where the slope meets the deep floor [m]."""
         return self.slope_start_x_m - self.deep_floor_z_m / math.tan(self.slope_angle_rad)
 
+    @property
+    def waterline_x_m(self) -> float:
+        """World x where the water surface meets the slope [m]."""
+        return self.slope_start_x_m - self.surface_height_m / math.tan(self.slope_angle_rad)
+
 
 def ground_height_m(shore: ShoreConfig, x_m) -> np.ndarray:
     """World z [m] of the ground's top at world x ``x_m`` (land, slope or deep floor)."""

@@ -166,7 +166,7 @@ PARAMETERS: tuple[Parameter, ...] = (
         "shore_spawn_x_m",
         0.0,
         "shore world: the trunk's x at start and reset [m] (dry land up to 1 m, the waterline near 1.3 m, "
-        "the deep floor from about 7.9 m), placed standing height above the ground there",
+        "the deep floor from about 7.9 m), placed standing height above the ground there, facing the water (+x)",
         low=-40.0,
         high=40.0,
         read_only=True,
@@ -419,6 +419,7 @@ class SimNode(Node):
             t.thruster_health = truth.thruster_health.tolist()
             t.base_position_m.x, t.base_position_m.y, t.base_position_m.z = (float(v) for v in truth.base_position_m)
             t.base_orientation = conv.quat_wxyz_to_msg(truth.base_quat_wxyz)
+            t.submerged_fraction = truth.submerged_fraction
             self.pub_truth.publish(t)
 
         imu = self._msg_imu

@@ -36,8 +36,8 @@ def make_sim_env_config(
     """The simulator's EnvConfig: training's defaults, no auto-reset, random processes and the plant
     variation (None: the nominal robot) as given. ``shore_spawn_x_m``: the shore world
     (:class:`apc_sim.shore.ShoreConfig`'s defaults) with the trunk spawned there [m], its legs'
-    reach plus a margin above the ground under it; None: open water, or with ``water_enabled`` false
-    land, the trunk spawned at the same height above the floor."""
+    reach plus a margin above the ground under it, facing the water (+x); None: open water, or with
+    ``water_enabled`` false land, the trunk spawned at the same height above the floor."""
     shore = None
     spawn = {}
     if shore_spawn_x_m is not None:
@@ -46,6 +46,7 @@ def make_sim_env_config(
         shore = ShoreConfig(spawn_x_m=float(shore_spawn_x_m))
         shore.validate()
         spawn["spawn_height_m"] = shore.ground_under_spawn_m() + SPAWN_CLEARANCE_M + 0.05
+        spawn["spawn_yaw_rad"] = 0.0  # facing the water (+x)
     elif not water_enabled:  # on land: standing height above the floor, not dropped from the pool's 2 m
         spawn["spawn_height_m"] = SPAWN_CLEARANCE_M + 0.05
     cfg = EnvConfig(
@@ -119,6 +120,7 @@ class GroundTruth:
     thruster_health: np.ndarray  # (4,) 1 healthy, 0 failed
     base_position_m: np.ndarray  # (3,) trunk centre, odom frame
     base_quat_wxyz: np.ndarray  # (4,) base_link orientation in odom
+    submerged_fraction: float = 1.0  # of the whole robot (BatchedAmphibiousEnv.submerged_fraction)
 
 
 class Simulator:
@@ -182,6 +184,7 @@ class Simulator:
             env.thrusters.health[0].copy(),
             qpos[:3].copy(),
             qpos[3:7].copy(),
+            float(env.submerged_fraction[0]),
         )
 
     # ------------------------------------------------------------------------------------------

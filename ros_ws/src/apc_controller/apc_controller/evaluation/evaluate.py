@@ -18,6 +18,7 @@ from tensordict import TensorDict
 
 from apc_common import observation
 from apc_common import robot_spec as spec
+from apc_controller.amphibious import AmphibiousPolicy, AmphibiousStep
 from apc_controller.controller_step import ControllerStep, StepResult
 from apc_controller.evaluation import metrics
 from apc_controller.learning.bundle import PolicyBundle, PolicyOutput
@@ -79,9 +80,27 @@ class TeacherController:
         """Nothing to forget: the teacher reads the true privileged vector, it keeps no history."""
 
 
-def policy_step(controller: ControllerStep, obs: np.ndarray, env: BatchedAmphibiousEnv) -> StepResult:
+def make_step(policy, num_envs: int) -> ControllerStep | AmphibiousStep:
+    """The control step of ``policy`` for ``num_envs`` robots (an amphibious pair gets its switch)."""
+    if isinstance(policy, AmphibiousPolicy):
+        return AmphibiousStep(policy, num_envs)
+    return ControllerStep(policy, num_envs)
+
+
+def policy_step(controller: ControllerStep | AmphibiousStep, obs: np.ndarray, env: BatchedAmphibiousEnv) -> StepResult:
     """One controller step on the env's observation (built by the same builder with the same previous
-    action); a teacher (``needs_privileged``) also gets the env's true privileged vector."""
+    action); a teacher (``needs_privileged``) also gets the env's true privileged vector, the amphibious
+    controller the joint torques of the same readings first."""
+    if isinstance(controller, AmphibiousStep):
+        readings = env.readings
+        controller.update_medium(
+            readings.joint_pos_rad,
+            readings.joint_torque_nm,
+            readings.quat_wxyz,
+            readings.thrust_feedback_n,
+            readings.linear_accel_mps2,
+        )
+        return controller.act(obs)
     if getattr(controller.stepper, "needs_privileged", False):
         return controller.act(obs, env.privileged)
     return controller.act(obs)
@@ -97,7 +116,7 @@ def rollout(
 ) -> dict[str, np.ndarray]:
     """Run one episode per env; returns time-major records. ``fault_schedule[e] = (step, thruster)``."""
     env = BatchedAmphibiousEnv(episodes, cfg, seed=seed, nthread=nthread)
-    controller = ControllerStep(bundle, episodes)
+    controller = make_step(bundle, episodes)
     steps = cfg.episode_length_steps
     rec = {
         name: np.zeros((steps, episodes) + shape)

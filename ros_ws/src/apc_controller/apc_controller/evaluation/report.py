@@ -9,6 +9,7 @@ import numpy as np
 
 from apc_common import names
 from apc_common import robot_spec as spec
+from apc_common.observation import roll_pitch
 from apc_controller.bags import read_bag
 from apc_controller.evaluation import metrics
 from apc_sim.reward import tracking_terms
@@ -26,9 +27,10 @@ def load_run(bag: Path, start_time_s: float | None = None, namespace: str = "/")
         names.qualify(n, namespace) for n in (names.ODOM, names.CMD_VEL, names.GROUND_TRUTH)
     )
     cross_topic = names.qualify(names.PATH_FOLLOWER_CROSS_TRACK, namespace)
+    medium_topic = names.qualify(names.MEDIUM_ESTIMATE, namespace)
     topics = [odom_topic, cmd_topic, truth_topic, names.qualify(names.DISTURBANCE_ESTIMATE, namespace), cross_topic]
-    odom, cmd, truth, estimate, cross = [], [], [], [], []
-    for topic, log_ns, msg in read_bag(bag, topics):
+    odom, cmd, truth, estimate, cross, medium, where = [], [], [], [], [], [], []
+    for topic, log_ns, msg in read_bag(bag, [*topics, medium_topic]):
         if topic == odom_topic:
             t = msg.twist.twist
             q = msg.pose.pose.orientation
@@ -51,9 +53,12 @@ def load_run(bag: Path, start_time_s: float | None = None, namespace: str = "/")
             cmd.append((log_ns * 1e-9, msg.linear.x, msg.linear.y, msg.linear.z, msg.angular.z))
         elif topic == cross_topic:  # std_msgs/Float64 has no header: the (sim) time it was recorded
             cross.append((log_ns * 1e-9, msg.data))
+        elif topic == medium_topic:  # the amphibious controller's
+            medium.append((_stamp(msg), msg.submerged_fraction, msg.mode))
         elif topic == truth_topic:
-            f = msg.disturbance_force_n
+            f, p = msg.disturbance_force_n, msg.base_position_m
             truth.append((_stamp(msg), f.x, f.y, f.z, *list(msg.thruster_health)))
+            where.append((_stamp(msg), p.x, p.y, p.z, msg.submerged_fraction))
         else:
             f = msg.force_n
             estimate.append((_stamp(msg), f.x, f.y, f.z, *list(msg.thruster_health)))
@@ -90,10 +95,40 @@ def load_run(bag: Path, start_time_s: float | None = None, namespace: str = "/")
         "has_estimate": bool(estimate),
         "force_estimate_world": hold(estimate, 7)[:, :3],
         "health_estimate": hold(estimate, 7)[:, 3:] if estimate else np.ones((t.size, 4)),
+        "position_true_m": hold(where, 4)[:, :3],
+        "fraction_true": hold(where, 4)[:, 3],
+        "has_medium": bool(medium),
+        "fraction_estimate": hold(medium, 2)[:, 0],
+        "swimming": hold(medium, 2)[:, 1] == 1,  # apc_msgs/MediumEstimate.MODE_SWIM
     }
 
 
 PATH_SETTLE_S = 5.0  # a path phase's cross-track error counts from this long after it starts [s]
+
+
+#: The medium estimate's error counts from this long after the run's start [s] (its window fills).
+MEDIUM_SETTLE_S = 0.5
+
+
+def medium_metrics(run: dict) -> dict:
+    """The amphibious controller's modes and medium estimate over a run: switches, time in each mode,
+    the estimate's error against the truth while wading (walking, true fraction 0.05-0.95; swimming at
+    the surface is partly dry too), the furthest x."""
+    swimming, t = run["swimming"], run["time_s"] - run["time_s"][0]
+    changes = np.flatnonzero(np.diff(swimming.astype(int)))
+    error = np.abs(run["fraction_estimate"] - run["fraction_true"])
+    wading = (t >= MEDIUM_SETTLE_S) & (run["fraction_true"] > 0.05) & (run["fraction_true"] < 0.95) & ~swimming
+    roll, pitch = roll_pitch(run["quat"])
+    return {
+        "switches": [{"time_s": float(t[i + 1]), "to": "swim" if swimming[i + 1] else "walk"} for i in changes],
+        "swimming_fraction_of_time": float(swimming.mean()),
+        "wading_error_mean": float(error[wading].mean()) if wading.any() else float("nan"),
+        "wading_error_max": float(error[wading].max()) if wading.any() else float("nan"),
+        "wading_within_0_15": float((error[wading] <= 0.15).mean()) if wading.any() else float("nan"),
+        "max_tilt_rad": float(np.maximum(np.abs(roll), np.abs(pitch)).max()),
+        "furthest_x_m": float(run["position_true_m"][:, 0].max()),
+        "final_x_m": float(run["position_true_m"][-1, 0]),
+    }
 
 
 def compute_metrics(run: dict) -> dict:
@@ -122,6 +157,8 @@ def compute_metrics(run: dict) -> dict:
         if settled_cross.size:
             result["path_cross_track_rms_m"] = float(np.sqrt(np.mean(settled_cross**2)))
             result["path_cross_track_max_m"] = float(np.abs(settled_cross).max())
+    if run["has_medium"]:
+        result["medium"] = medium_metrics(run)
     if run["has_estimate"]:
         settled = metrics.steady_state_mask(np.zeros_like(commands), force, spec.POLICY_DT_S)[:, 0]
         result["disturbance_mae_settled_n"] = metrics.disturbance_mae(
@@ -149,7 +186,8 @@ def write_report(
     out_dir.mkdir(parents=True, exist_ok=True)
     (out_dir / "metrics.json").write_text(json.dumps(result, indent=1))
     t = run["time_s"] - (start_time_s or 0.0)
-    fig, axes = plt.subplots(3, 1, figsize=(10, 9), sharex=True)
+    panels = 4 if run["has_medium"] else 3
+    fig, axes = plt.subplots(panels, 1, figsize=(10, 3 * panels), sharex=True)
     for i, axis_name in enumerate("xyz"):
         axes[0].plot(t, run["lin_vel"][:, i], label=f"v{axis_name}")
         axes[0].plot(t, run["commands"][:, i], "--", label=f"v{axis_name} cmd")
@@ -168,8 +206,14 @@ def write_report(
         if run["has_estimate"]:
             axes[2].plot(t, run["health_estimate"][:, i], "--", label=f"{name} estimate")
     axes[2].set_ylabel("thruster health")
-    axes[2].set_xlabel("mission time [s]" if start_time_s is not None else "sim time [s]")
     axes[2].legend(ncol=4, fontsize=7)
+    if run["has_medium"]:
+        axes[3].plot(t, run["fraction_true"], label="submerged fraction, true")
+        axes[3].plot(t, run["fraction_estimate"], "--", label="estimate")
+        axes[3].fill_between(t, 0, run["swimming"].astype(float), alpha=0.15, label="swimming mode")
+        axes[3].set_ylabel("medium")
+        axes[3].legend(ncol=3, fontsize=7)
+    axes[-1].set_xlabel("mission time [s]" if start_time_s is not None else "sim time [s]")
     fig.suptitle(title)
     fig.tight_layout()
     fig.savefig(out_dir / "plot.png", dpi=90)
@@ -208,6 +252,18 @@ def write_report(
             f"| thruster failures identified within 1 s | {faults['identified']} / {faults['failures']} "
             f"(delays {', '.join(f'{d:.2f} s' for d in faults['delays_s']) or '-'}) |",
             f"| false-alarm fraction of healthy thruster-time | {faults['false_alarm_rate']:.3f} |",
+        ]
+    if "medium" in result:
+        medium = result["medium"]
+        switches = ", ".join(f"{s['to']} at {s['time_s']:.1f} s" for s in medium["switches"]) or "none"
+        lines += [
+            f"| amphibious controller: mode switches | {switches} |",
+            f"| time swimming | {100 * medium['swimming_fraction_of_time']:.0f} % |",
+            f"| medium estimate error while wading (walking, true fraction 0.05-0.95): mean / largest | "
+            f"{medium['wading_error_mean']:.3f} / {medium['wading_error_max']:.3f} "
+            f"({100 * medium['wading_within_0_15']:.0f} % within 0.15) |",
+            f"| largest roll or pitch [rad] | {medium['max_tilt_rad']:.2f} |",
+            f"| furthest / final x [m] | {medium['furthest_x_m']:.2f} / {medium['final_x_m']:.2f} |",
         ]
     lines += ["", "![run](plot.png)", ""]
     (out_dir / "report.md").write_text("\n".join(lines))

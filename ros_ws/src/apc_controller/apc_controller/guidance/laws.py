@@ -55,6 +55,15 @@ def _check_positive(config, *names: str, allow_zero: tuple[str, ...] = ()) -> No
             raise ValueError(f"{type(config).__name__}.{name} must be finite and {bound}, got {value}")
 
 
+def heading_hold_yaw_rate(
+    yaw_rad: np.ndarray | float, heading_rad: np.ndarray | float, gain_per_s: float = 1.0, limit_radps: float = 0.5
+) -> np.ndarray:
+    """The yaw rate [rad/s] that turns a robot at ``yaw_rad`` towards ``heading_rad`` (world, about z):
+    proportional to the wrapped heading error, clipped to +-``limit_radps``; elementwise."""
+    error = np.angle(np.exp(1j * (np.asarray(heading_rad, float) - np.asarray(yaw_rad, float))))
+    return np.clip(gain_per_s * error, -limit_radps, limit_radps)
+
+
 def world_to_body(velocity_world: np.ndarray, yaw_rad: float) -> np.ndarray:
     """A horizontal world velocity (vx, vy) [m/s] in the frame of a level body at ``yaw_rad``."""
     c, s = math.cos(yaw_rad), math.sin(yaw_rad)

@@ -41,6 +41,11 @@ class Stage1Config:
     # function. docs/findings.md has what it gave.
     imitation_iterations: int = 0
     critic_warmup_iterations: int = 0
+    # Fine-tuning: a policy bundle directory (relative to the working directory, i.e. the repository
+    # root for scripts/train.py) whose actor, with its observation normaliser and action noise, starts
+    # the run instead of a random one; its actor configuration must equal ``runner["actor"]``. Pair it
+    # with critic_warmup_iterations, so that the fresh critic fits before the policy moves.
+    init_from: str | None = None
 
 
 @dataclass
@@ -168,9 +173,18 @@ WALK_ENV_OVERRIDES: dict = {
 }
 
 
+#: The slope world of walk_slope: the shore world with the water far below (the slope dry for 16 m).
+WALK_SLOPE_ENV_OVERRIDES: dict = {
+    "water": {"enabled": True},  # the shore world's forces, none above its surface
+    "shore": {"surface_height_m": -5.0, "spawn_x_m": 12.0},
+    "spawn_height_m": -2.6,  # 0.76 m above the ground under the trunk, clear of it within 0.5 m
+}
+
+
 def make_config(name: str) -> TrainConfig:
     """The named configuration: apc32 (default), apc16, apc64, ppo, apc32_wo_re, apc32_paper_student,
-    apc32_robust, ppo_robust (domain-randomised plant), walk (the land gait); suffix _smoke for tests."""
+    apc32_robust, ppo_robust (domain-randomised plant), walk (the land gait), walk_slope (it fine-tuned
+    on the slope); suffix _smoke for tests."""
     smoke = name.endswith("_smoke")
     base = name[: -len("_smoke")] if smoke else name
     if base in ("apc16", "apc32", "apc64"):
@@ -202,6 +216,19 @@ def make_config(name: str) -> TrainConfig:
         cfg.stage1.final_phase_env_overrides = {}
         cfg.stage1.final_phase_ppo_overrides = {"entropy_coef": 0.0}
         cfg.stage1.env_overrides = copy.deepcopy(WALK_ENV_OVERRIDES)
+    elif base == "walk_slope":
+        # The land gait fine-tuned on the shore world's 17 deg slope, dry (the surface 5 m below the
+        # crest): uphill, downhill and across, from policies/walk. Spawned mid-slope at x = 12 m (the
+        # ground 3.4 m below the crest), so 20 s episodes at up to 1 m/s stay on it; entropy 0 from the
+        # start (the gait's final phase), 30 critic-only iterations first.
+        cfg = make_config("walk")
+        cfg.name = name
+        cfg.stage1.init_from = "policies/walk"
+        cfg.stage1.critic_warmup_iterations = 30
+        cfg.stage1.runner["algorithm"]["entropy_coef"] = 0.0
+        cfg.stage1.final_phase_from_iteration, cfg.stage1.final_phase_ppo_overrides = None, {}
+        cfg.stage1.max_iterations, cfg.stage1.wall_time_min = 400, 45.0
+        cfg.stage1.env_overrides = {**cfg.stage1.env_overrides, **copy.deepcopy(WALK_SLOPE_ENV_OVERRIDES)}
     elif base == "apc32_paper_student":  # apc32's teacher and policy, the paper's own (smaller) student
         cfg = TrainConfig(name=name, kind="apc", latent_dim=32, teacher_from="apc32")
         cfg.stage1.runner = _runner_cfg(32)
@@ -310,4 +337,5 @@ KNOWN_CONFIGS = (
     "apc32_robust",
     "ppo_robust",
     "walk",
+    "walk_slope",
 )

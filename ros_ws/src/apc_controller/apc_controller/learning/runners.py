@@ -206,6 +206,8 @@ def train_stage1(
         if not runner.load_checkpoint(checkpoint):
             print(f"[train] {checkpoint} has no env state (older format): resuming from fresh environments")
         progress = _read_progress(progress_file)
+    if cfg.stage1.init_from and progress["iterations"] == 0:
+        _init_actor_from(runner, cfg, Path(cfg.stage1.init_from))
     check_ppo_overrides(runner, cfg.stage1.final_phase_ppo_overrides)
     steps_per_iteration = runner_cfg["num_steps_per_env"] * cfg.stage1.num_envs
     budget_s = cfg.stage1.wall_time_min * 60.0
@@ -299,6 +301,17 @@ def _imitation_prior(cfg: TrainConfig, runner: APCRunner, env_cfg, stage_dir: Pa
         writer.close()
     torch.save({"actor_state_dict": runner.alg.actor.state_dict()}, stage_dir / "imitation.pt")
     return {"iterations": imitation.iterations, "wall_time_s": time.monotonic() - start, "last": figures}
+
+
+def _init_actor_from(runner: APCRunner, cfg: TrainConfig, bundle_dir: Path) -> None:
+    """Start stage 1 from a shipped bundle's actor (stage1.init_from); ValueError when it does not fit."""
+    bundle = PolicyBundle(bundle_dir)  # BundleError for a missing or tampered bundle
+    if bundle.manifest["actor_cfg"] != cfg.stage1.runner["actor"]:
+        raise ValueError(
+            f"stage1.init_from {bundle_dir}: its actor {bundle.manifest['actor_cfg']} is not this "
+            f"configuration's {cfg.stage1.runner['actor']}"
+        )
+    runner.alg.actor.load_state_dict(bundle.actor.state_dict(), strict=True)
 
 
 def load_frozen_actor(cfg: TrainConfig, source: Path) -> APCActor:
