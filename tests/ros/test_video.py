@@ -163,7 +163,8 @@ def _write_bag(path, typestore, ticks: int, joint_order=spec.JOINT_NAMES, with_t
 
     T = typestore.types
     truth_type = "apc_msgs/msg/SimGroundTruth"
-    has_pose = "base_position_m" in [name for name, _ in typestore.fielddefs[truth_type][1]]
+    truth_fields = [name for name, _ in typestore.fielddefs[truth_type][1]]
+    has_pose = "base_position_m" in truth_fields
     writer = BagWriter(path, typestore=typestore)
     try:
         for tick in range(ticks):
@@ -198,6 +199,8 @@ def _write_bag(path, typestore, ticks: int, joint_order=spec.JOINT_NAMES, with_t
             if has_pose:
                 fields["base_position_m"] = T["geometry_msgs/msg/Point"](x=tick * 0.02, y=0.0, z=2.0)
                 fields["base_orientation"] = T["geometry_msgs/msg/Quaternion"](x=0.0, y=0.0, z=0.0, w=1.0)
+            if "submerged_fraction" in truth_fields:
+                fields["submerged_fraction"] = 1.0
             truth = T[truth_type](**fields)
             writer.write("/sim/ground_truth", truth_type, typestore.serialize_cdr(truth, truth_type), stamp_ns)
     finally:
