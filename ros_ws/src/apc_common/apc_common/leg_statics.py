@@ -63,17 +63,31 @@ def ground_forces_n(
     ``link_weight_share``: the part of the leg links' weight the joints carry (1 in air; under water
     their buoyancy carries the rest). ``thrusts_n`` (..., 4): the thrusts on the thighs, whose moments
     the joints also hold (none when omitted)."""
+    return _foot_forces_n(joint_pos_rad, joint_torque_nm, up_body, (link_weight_share,), thrusts_n)[..., 0]
+
+
+def _foot_forces_n(
+    joint_pos_rad: np.ndarray,
+    joint_torque_nm: np.ndarray,
+    up_body: np.ndarray,
+    link_weight_shares: tuple[float, ...],
+    thrusts_n: np.ndarray | None,
+) -> np.ndarray:
+    """(..., 4, 3, S) :func:`ground_forces_n` for each of S link-weight shares, from one set of leg
+    frames and one solve (the forces are linear in the share)."""
     q = np.asarray(joint_pos_rad, float)
     frames = geometry.leg_frames(q)
     jacobian = foot_jacobians(frames, foot_positions_m(frames, q))
     zero_thrust = np.zeros(q.shape[:-1] + (spec.NUM_THRUSTERS,))
-    links = link_weight_share * geometry.joint_load_torques(frames, zero_thrust, up_body)
+    links = geometry.joint_load_torques(frames, zero_thrust, up_body)
+    base = np.asarray(joint_torque_nm, float)
     if thrusts_n is not None:
         zero_up = np.zeros_like(np.asarray(up_body, float))  # the thrusts' moments alone, no weight
-        links = links + geometry.joint_load_torques(frames, np.asarray(thrusts_n, float), zero_up)
-    load = (np.asarray(joint_torque_nm, float) + links).reshape(*q.shape[:-1], spec.NUM_THRUSTERS, 3)
+        base = base + geometry.joint_load_torques(frames, np.asarray(thrusts_n, float), zero_up)
+    load = np.stack([base + share * links for share in link_weight_shares], -1)
+    load = load.reshape(*q.shape[:-1], spec.NUM_THRUSTERS, 3, len(link_weight_shares))
     # J^T f = -load per leg; a leg stretched straight is singular: least squares keeps it finite there
-    return -np.linalg.solve(np.swapaxes(jacobian, -1, -2) + 1e-6 * np.eye(3), load[..., None])[..., 0]
+    return -np.linalg.solve(np.swapaxes(jacobian, -1, -2) + 1e-6 * np.eye(3), load)
 
 
 def support_force_n(
@@ -95,8 +109,8 @@ def support_terms_n(
     """(..., 2): the support in air (the legs' whole weight on the joints) and the part of it that the
     legs' own weight accounts for; both linear in the torques, so they can be averaged over a window
     before :func:`submerged_fraction_from_support`. ``thrusts_n`` as in :func:`ground_forces_n`."""
-    in_air = support_force_n(joint_pos_rad, joint_torque_nm, up_body, 1.0, thrusts_n)
-    weightless = support_force_n(joint_pos_rad, joint_torque_nm, up_body, 0.0, thrusts_n)
+    forces = _foot_forces_n(joint_pos_rad, joint_torque_nm, up_body, (1.0, 0.0), thrusts_n)
+    in_air, weightless = np.moveaxis(np.einsum("...kis,...i->...s", forces, np.asarray(up_body, float)), -1, 0)
     return np.stack([in_air, in_air - weightless], -1)
 
 

@@ -106,7 +106,8 @@ class MediumEstimator:
             raise ValueError("non-finite readings (joint torques, positions, accelerometer): no medium estimate")
         self._terms[self._next] = terms
         self._next = (self._next + 1) % len(self._terms)
-        median = np.nanmedian(self._terms, axis=0)  # over the samples so far while the window fills
+        filling = np.isnan(self._terms).any()  # nanmedian over the samples so far; it is slower
+        median = np.nanmedian(self._terms, axis=0) if filling else np.median(self._terms, axis=0)
         self.fraction = leg_statics.submerged_fraction_from_support(0.0, median[:, 1], median[:, 0])
         return self.fraction
 
