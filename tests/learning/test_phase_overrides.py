@@ -42,3 +42,15 @@ def test_an_unknown_or_bad_ppo_setting_is_refused_before_training(tmp_path, over
     with pytest.raises(ValueError, match="final_phase_ppo_overrides"):
         train_stage1(cfg, tmp_path / "bad", resume=False, nthread=1, quiet=True)
     assert not (tmp_path / "bad" / "stage1" / "checkpoint.pt").exists()
+
+
+@pytest.mark.parametrize("field", ["final_phase_env_overrides", "final_phase_ppo_overrides"])
+def test_final_phase_settings_without_a_final_phase_are_refused(tmp_path, field):
+    """A final phase's settings with no final phase would be silently unused: refused before training."""
+    cfg = make_config("ppo_smoke")
+    value = {"zero_command_probability": 0.2} if field == "final_phase_env_overrides" else {"entropy_coef": 0.0}
+    unset = {"final_phase_env_overrides": {}, "final_phase_ppo_overrides": {}}
+    cfg.stage1 = dataclasses.replace(cfg.stage1, final_phase_from_iteration=None, **{**unset, field: value})
+    with pytest.raises(ValueError, match=f"{field} is set but"):
+        train_stage1(cfg, tmp_path / "unused", resume=False, nthread=1, quiet=True)
+    assert not (tmp_path / "unused" / "stage1" / "checkpoint.pt").exists()

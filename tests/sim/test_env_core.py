@@ -184,6 +184,18 @@ def test_observation_layout_is_the_papers():
     assert observation.PRIVILEGED_DIM == 7
 
 
+def test_euler_angles_of_a_rotation_are_its_zyx_angles():
+    """roll_pitch and yaw invert a ZYX rotation (yaw about z, then pitch about y, then roll about x)."""
+    from scipy.spatial.transform import Rotation
+
+    angles = np.array([[0.3, -0.2, 2.5], [-0.1, 0.4, -3.0], [0.0, 0.0, 0.7]])  # roll, pitch, yaw [rad]
+    xyzw = Rotation.from_euler("ZYX", angles[:, ::-1]).as_quat()
+    wxyz = np.roll(xyzw, 1, axis=-1)
+    roll, pitch = observation.roll_pitch(wxyz)
+    np.testing.assert_allclose(np.stack([roll, pitch, observation.yaw(wxyz)], axis=-1), angles, atol=1e-9)
+    assert float(observation.yaw(wxyz[0])) == pytest.approx(2.5)  # one quaternion: a scalar array
+
+
 def test_build_observation_puts_each_block_in_its_slice():
     rng = np.random.default_rng(0)
     lin, ang = rng.normal(size=(2, 3)), rng.normal(size=(2, 3))

@@ -80,6 +80,12 @@ def roll_pitch(quat_wxyz: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return roll, pitch
 
 
+def yaw(quat_wxyz: np.ndarray) -> np.ndarray:
+    """Yaw [rad] (ZYX Euler angle) of the body: the heading of its x axis from world +x."""
+    w, x, y, z = np.moveaxis(np.asarray(quat_wxyz, float), -1, 0)
+    return np.arctan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
+
+
 @dataclass
 class Proprioception:
     """What the robot measures of itself, the observation's inputs besides the command and the previous

@@ -298,6 +298,11 @@ class BagWriter:
 
 
 # -- reading ---------------------------------------------------------------------------------------
+def header_stamp_s(msg) -> float:
+    """A stamped message's header time [s] (sim time in this project's bags)."""
+    return msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9
+
+
 def read_bag(path: Path, topics: list[str] | None = None):
     """Yield (topic, log_time_ns, decoded message) from a bag directory or .mcap file (mcap-ros2-support)."""
     from mcap.reader import make_reader

@@ -52,6 +52,7 @@ from apc_common.node_runtime import (
     publish_status,
     run_node,
 )
+from apc_common.observation import yaw as quat_yaw
 from apc_controller.guidance import (
     Circle,
     FigureEight,
@@ -152,12 +153,6 @@ PARAMETERS: tuple[Parameter, ...] = (
     ),
     EXECUTOR_PARAMETER,
 )
-
-
-def yaw_of(quat_wxyz: np.ndarray) -> float:
-    """Yaw [rad] of a (w, x, y, z) quaternion: the heading of the body x axis from world +x."""
-    w, x, y, z = (float(v) for v in quat_wxyz)
-    return math.atan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
 
 
 def _check_path_parameters(p: dict) -> None:
@@ -280,7 +275,7 @@ class PathFollowerNode(Node):
             position = np.array([p.x, p.y, p.z], dtype=float)
             if not np.all(np.isfinite(position)):
                 raise ValueError(f"position {position.tolist()} is not finite")
-            yaw = yaw_of(conv.quat_msg_to_wxyz(msg.pose.pose.orientation))
+            yaw = float(quat_yaw(conv.quat_msg_to_wxyz(msg.pose.pose.orientation)))
         except ValueError as error:
             self.counts["odom_rejected"] += 1
             self._last_rejection = f"{self.resolve_topic_name(names.ODOM)}: {error}"
@@ -335,7 +330,7 @@ class PathFollowerNode(Node):
             points.append(point if self._p["follow_depth"] else point[:2])
         if len(points) == 1:
             try:
-                yaw = yaw_of(conv.quat_msg_to_wxyz(msg.poses[0].pose.orientation))
+                yaw = float(quat_yaw(conv.quat_msg_to_wxyz(msg.poses[0].pose.orientation)))
             except ValueError as error:
                 raise ValueError(f"pose 0 (station keeping): {error}") from None
             return Active("station", "topic", target=points[0], target_yaw=yaw)

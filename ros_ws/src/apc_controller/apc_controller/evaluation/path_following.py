@@ -31,6 +31,7 @@ import math
 
 import numpy as np
 
+from apc_common import observation
 from apc_common import robot_spec as spec
 from apc_controller.controller_step import ControllerStep
 from apc_controller.evaluation import metrics
@@ -70,12 +71,6 @@ class PathFollowingProtocol:
     station_s: float = 20.0
 
 
-def yaw_of(quat_wxyz: np.ndarray) -> np.ndarray:
-    """Yaw [rad] of quaternions (N, 4) (w, x, y, z): the heading of the body x axis from world +x."""
-    w, x, y, z = np.moveaxis(np.asarray(quat_wxyz, float), -1, 0)
-    return np.arctan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
-
-
 def _paths(protocol: PathFollowingProtocol, position: np.ndarray, yaw: float, run: str):
     """The path of ``run`` for a robot starting at ``position`` (3,) with heading ``yaw``."""
     heading = np.array([math.cos(yaw), math.sin(yaw), 0.0])
@@ -112,7 +107,7 @@ def evaluate_path_following(
     controller = ControllerStep(policy, count)
     run_of = [RUNS[i // episodes] for i in range(count)]
     position0 = env.readings.position_m.copy()
-    yaw0 = yaw_of(env.readings.quat_wxyz)
+    yaw0 = observation.yaw(env.readings.quat_wxyz)
     paths = [None if run == "station" else _paths(p, position0[i], float(yaw0[i]), run) for i, run in enumerate(run_of)]
     los_states = [LosState() for _ in range(count)]
     sk_states = [StationKeepingState() for _ in range(count)]
@@ -128,7 +123,7 @@ def evaluate_path_following(
     try:
         for t in range(steps):
             readings = env.readings
-            yaw = yaw_of(readings.quat_wxyz)
+            yaw = observation.yaw(readings.quat_wxyz)
             for i in range(count):
                 position = readings.position_m[i]
                 if paths[i] is None:

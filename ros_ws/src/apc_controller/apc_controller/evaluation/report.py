@@ -10,13 +10,9 @@ import numpy as np
 from apc_common import names
 from apc_common import robot_spec as spec
 from apc_common.observation import roll_pitch
-from apc_controller.bags import read_bag
+from apc_controller.bags import header_stamp_s, read_bag
 from apc_controller.evaluation import metrics
 from apc_sim.reward import tracking_terms
-
-
-def _stamp(msg) -> float:
-    return msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9
 
 
 def load_run(bag: Path, start_time_s: float | None = None, namespace: str = "/") -> dict[str, np.ndarray]:
@@ -36,7 +32,7 @@ def load_run(bag: Path, start_time_s: float | None = None, namespace: str = "/")
             q = msg.pose.pose.orientation
             odom.append(
                 (
-                    _stamp(msg),
+                    header_stamp_s(msg),
                     t.linear.x,
                     t.linear.y,
                     t.linear.z,
@@ -54,14 +50,14 @@ def load_run(bag: Path, start_time_s: float | None = None, namespace: str = "/")
         elif topic == cross_topic:  # std_msgs/Float64 has no header: the (sim) time it was recorded
             cross.append((log_ns * 1e-9, msg.data))
         elif topic == medium_topic:  # the amphibious controller's
-            medium.append((_stamp(msg), msg.submerged_fraction, msg.mode))
+            medium.append((header_stamp_s(msg), msg.submerged_fraction, msg.mode))
         elif topic == truth_topic:
             f, p = msg.disturbance_force_n, msg.base_position_m
-            truth.append((_stamp(msg), f.x, f.y, f.z, *list(msg.thruster_health)))
-            where.append((_stamp(msg), p.x, p.y, p.z, msg.submerged_fraction))
+            truth.append((header_stamp_s(msg), f.x, f.y, f.z, *list(msg.thruster_health)))
+            where.append((header_stamp_s(msg), p.x, p.y, p.z, msg.submerged_fraction))
         else:
             f = msg.force_n
-            estimate.append((_stamp(msg), f.x, f.y, f.z, *list(msg.thruster_health)))
+            estimate.append((header_stamp_s(msg), f.x, f.y, f.z, *list(msg.thruster_health)))
     if not odom:
         raise ValueError(f"bag {bag} has no {odom_topic} messages")
     odom = np.array(sorted(odom))

@@ -19,11 +19,10 @@ from pathlib import Path
 import numpy as np
 
 from apc_common import robot_spec as spec
-from apc_common.observation import roll_pitch
+from apc_common.observation import roll_pitch, yaw
 from apc_controller.amphibious import AmphibiousPolicy
 from apc_controller.evaluation.evaluate import make_step, policy_step
 from apc_controller.evaluation.metrics import wilson_ci95
-from apc_controller.evaluation.path_following import yaw_of
 from apc_controller.guidance import heading_hold_yaw_rate
 from apc_sim.batched_env import BatchedAmphibiousEnv
 from apc_sim.env_config import EnvConfig
@@ -119,7 +118,7 @@ def run_shore_mission(policy: AmphibiousPolicy, mission: ShoreMission, episodes:
     try:
         for t in range(steps):
             t_s = t * spec.POLICY_DT_S
-            env.set_commands(mission_command(mission, t_s, yaw_of(env.readings.quat_wxyz)))
+            env.set_commands(mission_command(mission, t_s, yaw(env.readings.quat_wxyz)))
             env.set_disturbance(np.asarray(scheduled(mission.disturbances, t_s, (0.0,) * 3), float))
             out = policy_step(controller, env.obs, env)
             rec["fraction_true"][t] = env.submerged_fraction

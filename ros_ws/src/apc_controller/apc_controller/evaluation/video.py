@@ -17,16 +17,12 @@ import numpy as np
 
 from apc_common import names
 from apc_common import robot_spec as spec
-from apc_controller.bags import read_bag
+from apc_controller.bags import header_stamp_s, read_bag
 from apc_sim.robot_states import RobotStates
 
 
 class BagWithoutBasePose(ValueError):
     """A bag whose ``sim/ground_truth`` carries no base pose (or that has no ground truth at all)."""
-
-
-def _stamp_s(msg) -> float:
-    return msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9
 
 
 def states_from_bag(bag: Path, namespace: str = "/") -> RobotStates:
@@ -46,10 +42,10 @@ def states_from_bag(bag: Path, namespace: str = "/") -> RobotStates:
                     "record the run again with this sim_node"
                 )
             p, q = msg.base_position_m, msg.base_orientation
-            poses.append((_stamp_s(msg), p.x, p.y, p.z, q.w, q.x, q.y, q.z))
+            poses.append((header_stamp_s(msg), p.x, p.y, p.z, q.w, q.x, q.y, q.z))
         else:
             order = [list(msg.name).index(name) for name in spec.JOINT_NAMES]
-            joints.append((_stamp_s(msg), *(msg.position[i] for i in order)))
+            joints.append((header_stamp_s(msg), *(msg.position[i] for i in order)))
     if not poses:
         raise BagWithoutBasePose(f"bag {bag} has no {truth_topic} messages: the base pose comes from them")
     if not joints:

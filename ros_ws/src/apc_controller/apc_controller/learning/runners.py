@@ -168,6 +168,11 @@ def phase_env_configs(stage1) -> list:
     the switch)."""
     first = make_env_config(stage1.env_overrides)
     if stage1.final_phase_from_iteration is None:
+        for name in ("final_phase_env_overrides", "final_phase_ppo_overrides"):
+            if getattr(stage1, name):
+                raise ValueError(
+                    f"stage1.{name} is set but stage1.final_phase_from_iteration is None: it would never apply"
+                )
         return [first]
     try:
         final = make_env_config({**stage1.env_overrides, **stage1.final_phase_env_overrides})
