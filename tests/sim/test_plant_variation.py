@@ -546,9 +546,35 @@ def test_privileged_imbalance_follows_each_randomised_draw(make_env):
     assert np.ptp(env.plant_buoyancy_imbalance_n) > 20.0  # +-10 % of ~500 N drawn across 16 envs
 
 
+# --------------------------------------------------------------------------------------------
+# The thrust gain in the privileged health (EnvConfig.privileged_thrust_gain)
+@pytest.mark.parametrize("carry_gain", [False, True])
+def test_privileged_health_carries_the_thrust_gain_when_asked(make_env, carry_gain):
+    """On: each thruster's privileged health is its fault's health times its plant gain; off (the
+    default): the fault's health alone, whatever the gain."""
+    gain = (0.8, 1.0, 0.7, 1.1)
+    cfg = dataclasses.replace(_cfg(PlantVariation(thrust_gain=gain)), privileged_thrust_gain=carry_gain)
+    env = make_env(2, cfg)
+    env.thrusters.set_health(1, 2, 0.0)  # env 1's thruster RL failed
+    env.step(zeros_action(env))
+    health = np.array([[1.0, 1.0, 1.0, 1.0], [1.0, 1.0, 0.0, 1.0]])
+    expected = health * np.array(gain) if carry_gain else health
+    np.testing.assert_allclose(env.privileged[:, 3:], expected, atol=1e-6)
+
+
+def test_privileged_health_follows_each_randomised_gain(make_env):
+    """Randomised: the privileged health is each env's own drawn gain (every thruster healthy)."""
+    cfg = dataclasses.replace(_cfg(randomisation=PlantRandomisation(enabled=True)), privileged_thrust_gain=True)
+    env = make_env(16, cfg)
+    env.step(zeros_action(env))
+    np.testing.assert_allclose(env.privileged[:, 3:], env.thrusters.health * env.thrusters.gain, atol=1e-6)
+    assert env.privileged[:, 3:].min() < 0.8 and env.privileged[:, 3:].max() > 1.0  # the 0.7-1.1 draw
+
+
 def test_robust_configs_randomise_both_stages():
-    """apc32_robust / ppo_robust: the shipped recipes with the plant randomised in stage 1 and 2; APC's
-    teacher also sees the buoyancy imbalance; the smoke variants keep the randomisation."""
+    """apc32_robust / ppo_robust: the shipped recipes, at their length, with the plant randomised in stage
+    1 and 2; APC's teacher also sees the buoyancy imbalance and the thrust gains; the smoke variants keep
+    the randomisation."""
     from apc_controller.learning.config import make_config, make_env_config
 
     apc, ppo, smoke = make_config("apc32_robust"), make_config("ppo_robust"), make_config("apc32_robust_smoke")
@@ -557,16 +583,15 @@ def test_robust_configs_randomise_both_stages():
             env_cfg = make_env_config(overrides)
             env_cfg.validate()
             assert env_cfg.plant_randomisation == PlantRandomisation(enabled=True)
-            assert env_cfg.privileged_buoyancy_imbalance
-    assert make_env_config(ppo.stage1.env_overrides).plant_randomisation.enabled
-    assert not make_env_config(ppo.stage1.env_overrides).privileged_buoyancy_imbalance
+            assert env_cfg.privileged_buoyancy_imbalance and env_cfg.privileged_thrust_gain
+    ppo_env = make_env_config(ppo.stage1.env_overrides)
+    assert ppo_env.plant_randomisation.enabled
+    assert not (ppo_env.privileged_buoyancy_imbalance or ppo_env.privileged_thrust_gain)
     base = make_config("apc32")
     assert apc.stage1.runner == base.stage1.runner and apc.stage2.student_channels == base.stage2.student_channels
     assert apc.stage2.env_overrides["fault_probability"] == base.stage2.env_overrides["fault_probability"]
-    # the slower randomised env gets a shorter schedule with apc32's 60 / 40 split of the two phases
-    assert (apc.stage1.max_iterations, apc.stage1.final_phase_from_iteration, apc.stage2.max_iterations) == (
-        4000,
-        2400,
-        600,
-    )
+    # apc32's schedule: its iterations, its two phases, its student's length
+    for stage in ("max_iterations", "final_phase_from_iteration"):
+        assert getattr(apc.stage1, stage) == getattr(base.stage1, stage)
+    assert apc.stage2.max_iterations == base.stage2.max_iterations
     assert apc.stage1.final_phase_env_overrides == base.stage1.final_phase_env_overrides

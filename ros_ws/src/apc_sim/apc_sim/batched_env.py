@@ -817,6 +817,14 @@ class BatchedAmphibiousEnv:
         rot = observation.quat_wxyz_to_rotmat(self.state[:, self._qpos][:, 3:7])
         return np.einsum("nji,nj->ni", rot, world)
 
+    @property
+    def privileged_health(self) -> np.ndarray:
+        """The privileged thruster health (num_envs, 4): the fault's health, times the plant's thrust gain
+        when ``EnvConfig.privileged_thrust_gain`` is on."""
+        if not self.cfg.privileged_thrust_gain:
+            return self.thrusters.health
+        return self.thrusters.health * self.thrusters.gain
+
     def _update_observation(self) -> None:
         self.readings = self.noisy_readings()
         r = self.readings
@@ -831,4 +839,4 @@ class BatchedAmphibiousEnv:
             r.thrust_feedback_n,
             out=self.obs,
         )
-        self.privileged[:] = observation.build_privileged(self.privileged_force_body_n, self.thrusters.health)
+        self.privileged[:] = observation.build_privileged(self.privileged_force_body_n, self.privileged_health)

@@ -241,6 +241,10 @@ class EnvConfig:
     # sees it, and the student and predictor learn to estimate it, like any steady push. Off = the
     # external disturbance alone (the paper's privileged force).
     privileged_buoyancy_imbalance: bool = False
+    # The privileged thruster health also carries each thruster's plant thrust gain (health x gain): a
+    # weak thruster is a partial fault, which the teacher sees and the predictor learns to estimate from
+    # the history (commanded thrust against the motion it gives). Off = the fault's health alone.
+    privileged_thrust_gain: bool = False
     # The world: None = open water (the pool, MuJoCo's global fluid model). A ShoreConfig = the shore
     # world (apc_sim.shore): dry land, a slope and deep water below a surface, per-body buoyancy and
     # drag scaled by each body's submerged fraction, floor contact always on. Needs water enabled.

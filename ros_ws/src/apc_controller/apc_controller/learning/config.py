@@ -239,22 +239,21 @@ def make_config(name: str) -> TrainConfig:
         cfg.stage2.reconstruction = False
         cfg.stage2.gamma = 0.0
     elif base in ("apc32_robust", "ppo_robust"):
-        # The same recipes on a randomised plant (PlantRandomisation's ranges: latency 0-40 ms, buoyancy
-        # +-10 % of the weight, mass +-10 %, thrust gain 0.7-1.1 per thruster, drag +-20 %), in both
-        # stages; APC's privileged force carries the buoyancy imbalance, so its latent encodes it.
+        # The same recipes, at the same length, on a randomised plant (PlantRandomisation's ranges:
+        # latency 0-40 ms, buoyancy +-10 % of the weight, mass +-10 %, thrust gain 0.7-1.1 per thruster,
+        # drag +-20 %), in both stages. APC's privileged vector carries what its framework estimates:
+        # the buoyancy imbalance in the force (a steady push) and each thruster's gain in its health
+        # (a weak thruster is a partial fault), so its latent encodes both and the predictor reports them.
         cfg = make_config(base.removesuffix("_robust"))
         cfg.name = name
         robust = {"plant_randomisation": {"enabled": True}}
         if cfg.kind == "apc":
-            robust["privileged_buoyancy_imbalance"] = True
+            robust.update(privileged_buoyancy_imbalance=True, privileged_thrust_gain=True)
         cfg.stage1.env_overrides = {**cfg.stage1.env_overrides, **robust}
-        # A shorter schedule than apc32's, to fit about 100 minutes on 2 cores: 4000 iterations with
-        # the hold-station phase from 2400 (apc32's 60 / 40 split), and a 600-iteration student.
-        cfg.stage1.max_iterations, cfg.stage1.final_phase_from_iteration = 4000, 2400
-        cfg.stage1.wall_time_min = 82.0
+        # Above apc32's 55 min: two lanes of train_all.sh share the 2 cores.
+        cfg.stage1.wall_time_min = 90.0
         if cfg.stage2 is not None:
             cfg.stage2.env_overrides = {**cfg.stage2.env_overrides, **robust}
-            cfg.stage2.max_iterations = 600
     else:
         raise ValueError(
             f"unknown training configuration {name!r}; known: {', '.join(KNOWN_CONFIGS)} (each also with _smoke)"
