@@ -250,7 +250,7 @@ def make_config(name: str) -> TrainConfig:
         if cfg.kind == "apc":
             robust.update(privileged_buoyancy_imbalance=True, privileged_thrust_gain=True)
         cfg.stage1.env_overrides = {**cfg.stage1.env_overrides, **robust}
-        # Above apc32's 55 min: two lanes of train_all.sh share the 2 cores.
+        # Above apc32's 55 min: the shipped pair trained side by side on 2 cores (APC 46 min, PPO 85).
         cfg.stage1.wall_time_min = 90.0
         if cfg.stage2 is not None:
             cfg.stage2.env_overrides = {**cfg.stage2.env_overrides, **robust}
